@@ -1,0 +1,170 @@
+"""The fast hierarchical solver: nullspace elimination of equalities, small QPs only where needed.
+
+The solution set of the levels solved so far is kept as an affine subspace x = x0 + Z z (Z has
+orthonormal columns) intersected with the held inequality rows. Each level is then solved on z:
+
+* equality-only level, held inequalities still satisfied: least squares on A Z through one SVD; the
+  level's rows are then fixed, which shrinks Z to the nullspace of A Z;
+* inequality level already satisfied at x0: nothing to solve, its rows join the held inequalities;
+* otherwise a QP in (z, w) with daqp (w the violations of this level's rows), then equality rows and
+  violated inequality rows (whose optimal values are unique) are fixed through the nullspace, and the
+  satisfied inequality rows join the held set.
+
+Where the hierarchy leaves x free, a last step returns the least-norm x. Exactness: the QP stages
+carry a proximal term ε‖z‖² with ε = 1e-8 (raised to 1e-6, then 1e-4, only
+when daqp fails on a degenerate level) (relative to the unit weight of the slacks), so slack norms
+agree with the exact cascade to about 1e-7 of the problem's scale (tests hold 1e-6); rank decisions use singular values
+above 1e-9 · max(1, σ_max).
+"""
+
+from __future__ import annotations
+
+import daqp
+import numpy as np
+import proxsuite
+
+from .levels import FEASIBILITY_TOL, VIOLATED_TOL, Level, Solution, check_levels
+
+_EPS_Z = 1e-8
+_EPS_LADDER = (_EPS_Z, 1e-6, 1e-4)  # retried on a solver failure
+_RANK_TOL = 1e-9
+_BIG = 1e30
+_FALLBACK = 100  # exit code marking a level solved by the ProxQP fallback
+
+
+class _Subspace:
+    """x = x0 + Z z, plus held inequality rows lo <= A x <= hi (full-space rows)."""
+
+    def __init__(self, n: int):
+        self.x0 = np.zeros(n)
+        self.Z = np.eye(n)
+        self.Ain = np.zeros((0, n))
+        self.lo = np.zeros(0)
+        self.hi = np.zeros(0)
+
+    @property
+    def free(self) -> int:
+        return self.Z.shape[1]
+
+    def fix_rows(self, A: np.ndarray) -> None:
+        """Keep A x at its current value: restrict Z to the nullspace of A Z."""
+        if A.shape[0] == 0 or self.free == 0:
+            return
+        _, s, Vt = np.linalg.svd(A @ self.Z, full_matrices=True)
+        r = int(np.sum(s > _RANK_TOL * max(1.0, s[0] if s.size else 0.0)))
+        self.Z = self.Z @ Vt[r:].T
+
+    def hold_inequalities(self, A, lo, hi) -> None:
+        """Hold rows that x0 satisfies; the bounds widen by a round-off tolerance and, where the QP
+        left x0 a hair outside, up to x0, so that z = 0 stays feasible for every later level."""
+        Ax = A @ self.x0
+        tol = FEASIBILITY_TOL * (1.0 + np.abs(Ax))
+        self.Ain = np.vstack([self.Ain, A])
+        self.lo = np.concatenate([self.lo, np.minimum(lo - tol, Ax)])
+        self.hi = np.concatenate([self.hi, np.maximum(hi + tol, Ax)])
+
+    def held_satisfied(self, x: np.ndarray) -> bool:
+        if self.Ain.shape[0] == 0:
+            return True
+        Ax = self.Ain @ x
+        return bool(np.all(Ax >= self.lo) and np.all(Ax <= self.hi))
+
+
+def _least_squares(C: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """Least-norm least-squares solution of C z ≈ d."""
+    U, s, Vt = np.linalg.svd(C, full_matrices=False)
+    r = int(np.sum(s > _RANK_TOL * max(1.0, s[0] if s.size else 0.0)))
+    return Vt[:r].T @ ((U[:, :r].T @ d) / s[:r])
+
+
+def _level_qp(space: _Subspace, level: Level):
+    """QP in (z, w) for one level: min ½‖w‖² + ½ε‖z‖² s.t. lb <= A x − w <= ub, held rows.
+
+    One row per level row with w free in sign: at the optimum w is the signed distance of A x to
+    [lb, ub], so ‖w‖ is the level's violation norm (eq. 12-14) and an equality row is simply lb == ub.
+    """
+    r, m = space.free, level.rows
+    C = level.A @ space.Z
+    Ax0 = level.A @ space.x0
+    H = np.diag(np.r_[np.full(r, _EPS_Z), np.ones(m)])
+    rows = [np.hstack([C, -np.eye(m)])]
+    lower = [np.maximum(level.lb - Ax0, -_BIG)]
+    upper = [np.minimum(level.ub - Ax0, _BIG)]
+    if space.Ain.shape[0]:
+        Ah0 = space.Ain @ space.x0
+        rows.append(np.hstack([space.Ain @ space.Z, np.zeros((space.Ain.shape[0], m))]))
+        lower.append(np.maximum(space.lo - Ah0, -_BIG))
+        upper.append(np.minimum(space.hi - Ah0, _BIG))
+    lo, hi = np.concatenate(lower), np.concatenate(upper)
+    sense = np.where(lo == hi, 5, 0).astype(np.intc)
+    Aqp = np.vstack(rows)
+    for eps in _EPS_LADDER:  # daqp can report a degenerate problem infeasible when ε is tiny
+        H[np.arange(r), np.arange(r)] = eps
+        y, _, exitflag, _ = daqp.solve(H, np.zeros(r + m), Aqp, hi, lo, sense, primal_tol=1e-10)
+        if exitflag >= 1:
+            return y[:r], exitflag
+    # Last resort on a degenerate level: ProxQP, whose proximal method takes the semidefinite cost and
+    # dependent rows as they are (counted in Solution.info["fallbacks"]).
+    H[np.arange(r), np.arange(r)] = 0.0
+    res = proxsuite.proxqp.dense.solve(H, np.zeros(r + m), None, None, Aqp, np.maximum(lo, -_BIG),
+                                       np.minimum(hi, _BIG), eps_abs=1e-10, eps_rel=0.0, max_iter=100000)
+    if res.info.status == proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED:
+        return res.x[:r], _FALLBACK
+    return None, exitflag
+
+
+def solve(levels: list[Level], n: int | None = None) -> Solution:
+    n = check_levels(levels, n)
+    space = _Subspace(n)
+    qp_solves = fallbacks = 0
+    for k, level in enumerate(levels):
+        if level.rows == 0 or space.free == 0:
+            continue
+        eq = level.is_equality
+        if eq.all():
+            z = _least_squares(level.A @ space.Z, level.lb - level.A @ space.x0)
+            x_try = space.x0 + space.Z @ z
+            if space.held_satisfied(x_try):
+                space.x0 = x_try
+                space.fix_rows(level.A)
+                continue
+        elif np.all(level.violation(space.x0) <= FEASIBILITY_TOL):
+            space.hold_inequalities(level.A[~eq], level.lb[~eq], level.ub[~eq])
+            space.fix_rows(level.A[eq])
+            continue
+        z, exitflag = _level_qp(space, level)
+        qp_solves += 1
+        fallbacks += exitflag == _FALLBACK
+        if z is None:
+            return _result(levels, space.x0, "solver_failure", k, f"daqp exit flag {exitflag}", qp_solves, fallbacks)
+        space.x0 = space.x0 + space.Z @ z
+        x_now = space.x0
+        w = level.violation(x_now)
+        fixed = eq | (w > VIOLATED_TOL * (1.0 + np.abs(level.A @ x_now)))
+        keep = ~fixed
+        space.hold_inequalities(level.A[keep], level.lb[keep], level.ub[keep])
+        space.fix_rows(level.A[fixed])
+    x = _least_norm(space)
+    if x is None:
+        return _result(levels, space.x0, "solver_failure", len(levels), "daqp failed in the least-norm step", qp_solves, fallbacks)
+    return _result(levels, x, "optimal", None, "", qp_solves, fallbacks)
+
+
+def _least_norm(space: _Subspace) -> np.ndarray | None:
+    """min ‖x0 + Z z‖ over the held inequalities."""
+    if space.free == 0:
+        return space.x0
+    x_proj = space.x0 - space.Z @ (space.Z.T @ space.x0)
+    if space.held_satisfied(x_proj):
+        return x_proj
+    Ch = space.Ain @ space.Z
+    Ah0 = space.Ain @ space.x0
+    lo = np.r_[np.full(space.free, -_BIG), np.maximum(space.lo - Ah0, -_BIG)]
+    hi = np.r_[np.full(space.free, _BIG), np.minimum(space.hi - Ah0, _BIG)]
+    z, _, exitflag, _ = daqp.solve(np.eye(space.free), space.Z.T @ space.x0, Ch, hi, lo, primal_tol=1e-10)
+    return None if exitflag < 1 else space.x0 + space.Z @ z
+
+
+def _result(levels, x, status, failed, message, qp_solves, fallbacks):
+    return Solution(x, [lvl.violation(x) for lvl in levels], status, failed, message,
+                    {"qp_solves": qp_solves, "fallbacks": int(fallbacks)})

@@ -1,0 +1,99 @@
+"""Levels of a hierarchy and the solution type shared by both solvers."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+# Rows whose violation is below this (in the units of the row) count as satisfied.
+FEASIBILITY_TOL = 1e-9
+# A row violated by more than this at a level's optimum is fixed at its value for the levels below; a
+# smaller violation is QP round-off on an active row, which stays an inequality (widened to hold it).
+VIOLATED_TOL = 1e-6  # relative: times (1 + |A x|)
+
+
+class HqpInputError(ValueError):
+    """A level is malformed (shape, NaN/inf in A, lb > ub); the message names the level."""
+
+
+@dataclass
+class Level:
+    """Rows lb <= A x <= ub of one priority level (lb == ub: equality; ±inf: one-sided)."""
+
+    A: np.ndarray
+    lb: np.ndarray
+    ub: np.ndarray
+    name: str = ""
+
+    def __post_init__(self):
+        self.A = np.atleast_2d(np.asarray(self.A, dtype=float))
+        self.lb = np.atleast_1d(np.asarray(self.lb, dtype=float)).ravel()
+        self.ub = np.atleast_1d(np.asarray(self.ub, dtype=float)).ravel()
+        label = f"level {self.name!r}" if self.name else "level"
+        if self.A.size == 0:
+            self.A = self.A.reshape(0, self.A.shape[-1] if self.A.ndim == 2 else 0)
+        m = self.A.shape[0]
+        if self.lb.shape != (m,) or self.ub.shape != (m,):
+            raise HqpInputError(f"{label}: A has {m} rows but lb has {self.lb.size} and ub {self.ub.size}")
+        if not np.all(np.isfinite(self.A)):
+            raise HqpInputError(f"{label}: A contains NaN or inf")
+        if np.any(np.isnan(self.lb)) or np.any(np.isnan(self.ub)):
+            raise HqpInputError(f"{label}: lb or ub contains NaN")
+        bad = np.flatnonzero(self.lb > self.ub)
+        if bad.size:
+            raise HqpInputError(f"{label}: lb > ub in row {int(bad[0])} ({self.lb[bad[0]]} > {self.ub[bad[0]]})")
+        if np.any(self.lb == np.inf) or np.any(self.ub == -np.inf):
+            raise HqpInputError(f"{label}: a row bounded by lb = +inf or ub = -inf can never hold")
+
+    @classmethod
+    def equality(cls, A, b, name: str = "") -> "Level":
+        b = np.asarray(b, dtype=float)
+        return cls(A, b, b.copy(), name)
+
+    @property
+    def rows(self) -> int:
+        return self.A.shape[0]
+
+    @property
+    def is_equality(self) -> np.ndarray:
+        return self.lb == self.ub
+
+    def violation(self, x: np.ndarray) -> np.ndarray:
+        """w: how much each row is violated at x (0 where it holds)."""
+        Ax = self.A @ x
+        return np.maximum(0.0, np.maximum(self.lb - Ax, Ax - self.ub))
+
+
+@dataclass
+class Solution:
+    x: np.ndarray
+    slacks: list[np.ndarray]          # per level: the violation of each row at x
+    status: str = "optimal"           # "optimal" or "solver_failure"
+    failed_level: int | None = None   # the level where the QP solver failed, if any
+    message: str = ""
+    info: dict = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "optimal"
+
+    @property
+    def slack_norms(self) -> np.ndarray:
+        return np.array([np.linalg.norm(w) for w in self.slacks])
+
+    @property
+    def feasible_levels(self) -> np.ndarray:
+        """Per level: True when every row holds (an infeasible level gets its least-squares compromise)."""
+        return np.array([bool(np.all(w <= 1e-7)) for w in self.slacks])
+
+
+def check_levels(levels: list[Level], n: int | None) -> int:
+    if not levels and n is None:
+        raise HqpInputError("no levels and no n: the number of variables is unknown")
+    if n is None:
+        n = next((lvl.A.shape[1] for lvl in levels if lvl.rows), levels[0].A.shape[1])
+    for k, lvl in enumerate(levels):
+        if lvl.A.shape[1] != n and lvl.rows:
+            raise HqpInputError(f"level {k} {lvl.name!r}: A has {lvl.A.shape[1]} columns, expected {n}")
+    return n

@@ -1,0 +1,204 @@
+"""The hierarchical QP (paper §III-A, eq. 12-14): properties, and the fast path against the reference."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dynamimic.hqp import HqpInputError, Level, solve, solve_reference
+
+# Tolerances held: equality-only hierarchies match the closed-form cascade to 1e-7; on mixed random
+# hierarchies the fast path and the reference agree on every level's slack norm to 1e-4 relative to
+# the problem's largest slack norm. Both carry QP tolerances, the fast path a 1e-8 proximal term;
+# most cases agree to 1e-7, the worst seen here (2.6e-5) is a degenerate level where daqp needed the
+# proximal term raised to 1e-4. Levels that can hold exactly hold to 1e-7.
+EQ_TOL = 1e-7
+MIXED_REL_TOL = 1e-4
+
+
+def pinv_cascade(levels, n):
+    """Closed-form equality cascade: x_k = x_{k-1} + (A_k P)^+ (b_k − A_k x_{k-1}), P ← P − (A_k P)^+ A_k P."""
+    x, P = np.zeros(n), np.eye(n)
+    for lvl in levels:
+        AP = lvl.A @ P
+        U, sv, Vt = np.linalg.svd(AP, full_matrices=False)
+        keep = sv > 1e-9  # absolute cut-off: A P vanishes once the levels above use every direction
+        pinv = Vt[keep].T @ np.diag(1.0 / sv[keep]) @ U[:, keep].T
+        x = x + pinv @ (lvl.lb - lvl.A @ x)
+        P = P - pinv @ AP
+    return x
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_equality_hierarchy_matches_nullspace_projections(seed):
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(4, 30))
+    levels = []
+    for _ in range(int(rng.integers(1, 9))):
+        m = int(rng.integers(1, 12))
+        A = rng.standard_normal((m, n))
+        if m > 2 and seed % 3 == 0:
+            A[-1] = A[0] - A[1]  # redundant row
+        levels.append(Level.equality(A, rng.standard_normal(m)))
+    sol = solve(levels)
+    assert sol.ok
+    np.testing.assert_allclose(sol.x, pinv_cascade(levels, n), atol=EQ_TOL * (1 + np.abs(sol.x).max()))
+
+
+def test_issue_example_three_levels():
+    # n = 10; 3, 9 and 4 rows: the level-2 residual is the exact constrained least-squares optimum.
+    rng = np.random.default_rng(0)
+    levels = [Level.equality(rng.standard_normal((m, 10)), rng.standard_normal(m)) for m in (3, 9, 4)]
+    sol = solve(levels)
+    A1, b1, A2, b2 = levels[0].A, levels[0].lb, levels[1].A, levels[1].lb
+    # Constrained LS by KKT: min ‖A2 x − b2‖ s.t. A1 x = b1.
+    K = np.block([[A2.T @ A2, A1.T], [A1, np.zeros((3, 3))]])
+    x_kkt = np.linalg.lstsq(K, np.r_[A2.T @ b2, b1], rcond=None)[0][:10]
+    assert sol.slack_norms[0] < 1e-9
+    assert sol.slack_norms[1] == pytest.approx(np.linalg.norm(A2 @ x_kkt - b2), abs=1e-9)
+
+
+def random_hierarchy(rng):
+    n = int(rng.integers(4, 20))
+    levels = []
+    for _ in range(int(rng.integers(1, 9))):
+        m = int(rng.integers(0, 7))
+        A = rng.standard_normal((m, n))
+        if m > 1 and rng.random() < 0.3:
+            A[-1] = 2.0 * A[0]                      # redundant row
+        if rng.random() < 0.2:
+            A[:, : n // 2] = 0.0                     # rank-deficient level
+        c = rng.standard_normal(m)
+        kind = rng.integers(4)
+        if kind == 0:
+            levels.append(Level.equality(A, c))
+        elif kind == 1:
+            levels.append(Level(A, c, np.full(m, np.inf)))       # one-sided
+        elif kind == 2:
+            levels.append(Level(A, c - 0.5, c + 0.5))             # two-sided
+        else:
+            lb, ub = c - 0.3, c + 0.3
+            eq = rng.random(m) < 0.5
+            ub[eq] = lb[eq]
+            levels.append(Level(A, lb, ub))                       # mixed equality/inequality
+    return levels, n
+
+
+def test_fast_path_agrees_with_reference_on_random_mixed_hierarchies():
+    rng = np.random.default_rng(2026)
+    compared = failures = 0
+    for _ in range(150):
+        levels, n = random_hierarchy(rng)
+        fast, ref = solve(levels, n), solve_reference(levels, n)
+        if not fast.ok:
+            # Known limitation: on rare, very degenerate random hierarchies (rank-deficient levels
+            # with redundant rows, more rows than variables) both QP solvers can give up on a late
+            # level; the status says so instead of returning a wrong x.
+            assert fast.status == "solver_failure" and fast.failed_level is not None
+            failures += 1
+            continue
+        if not ref.ok:  # ProxQP gives up on a few very degenerate cases
+            continue
+        compared += 1
+        scale = 1.0 + ref.slack_norms.max(initial=0.0)
+        np.testing.assert_allclose(fast.slack_norms, ref.slack_norms, atol=MIXED_REL_TOL * scale)
+    assert failures <= 2 and compared >= 135
+
+
+def test_lower_level_never_worsens_upper_and_no_feasible_improvement():
+    rng = np.random.default_rng(7)
+    for _ in range(30):
+        levels, n = random_hierarchy(rng)
+        sol = solve(levels, n)
+        assert sol.ok
+        # Dropping the lower levels never gives an upper level a smaller slack.
+        for k in range(len(levels)):
+            upper = solve(levels[: k + 1], n)
+            assert sol.slack_norms[k] <= upper.slack_norms[k] + 1e-6 * (1 + upper.slack_norms[k])
+        # Lexicographic optimality: random small perturbations never improve a level without
+        # worsening a level above it.
+        base = sol.slack_norms
+        for _ in range(50):
+            x = sol.x + 1e-3 * rng.standard_normal(n)
+            norms = np.array([np.linalg.norm(l.violation(x)) for l in levels])
+            for k in range(len(levels)):
+                if norms[k] < base[k] - 1e-7:
+                    assert np.any(norms[:k] > base[:k] + 1e-9), f"level {k} improved for free"
+                    break
+                if norms[k] > base[k] + 1e-9:
+                    break
+
+
+def test_all_compatible_levels_give_zero_slacks_and_least_norm_x():
+    rng = np.random.default_rng(3)
+    n = 12
+    x_star = rng.standard_normal(n)
+    A1, A2 = rng.standard_normal((3, n)), rng.standard_normal((4, n))
+    levels = [Level.equality(A1, A1 @ x_star), Level(A2, A2 @ x_star - 1.0, A2 @ x_star + 1.0)]
+    sol = solve(levels)
+    assert np.all(sol.slack_norms < 1e-7) and sol.feasible_levels.all()
+    # Least norm among A1 x = b1 (the inequalities are inactive there or hold): compare to reference.
+    ref = solve_reference(levels)
+    np.testing.assert_allclose(sol.x, ref.x, atol=1e-6)
+    assert np.linalg.norm(sol.x) <= np.linalg.norm(x_star) + 1e-9
+
+
+def test_infeasible_level_gets_least_squares_compromise_not_exception():
+    A = np.array([[1.0, 0.0], [1.0, 0.0]])
+    sol = solve([Level.equality(A, [0.0, 2.0]), Level.equality(np.eye(2), [5.0, 7.0])])
+    assert sol.ok
+    assert sol.x[0] == pytest.approx(1.0)      # compromise of x0 = 0 and x0 = 2
+    assert sol.x[1] == pytest.approx(7.0)      # the free direction goes to level 2
+    assert not sol.feasible_levels[0]
+
+
+def test_empty_levels_and_many_levels():
+    rng = np.random.default_rng(5)
+    n = 8
+    levels = [Level(np.zeros((0, n)), [], [])]
+    levels += [Level.equality(rng.standard_normal((1, n)), rng.standard_normal(1)) for _ in range(10)]
+    sol = solve(levels)
+    assert sol.ok and len(sol.slacks) == 11
+    assert np.all(sol.slack_norms[:9] < 1e-8)  # 8 independent rows fit exactly
+    ref = solve_reference(levels)
+    np.testing.assert_allclose(sol.slack_norms, ref.slack_norms, atol=1e-6)
+
+
+def test_paper_structure_dynamics_contact_unilateral_then_conflicting_tasks():
+    """dynamics ≺ contact ≺ f⊥ ≥ 0 ≺ task ≺ task, for a point mass on the floor (x = (a, f)).
+
+    m a = f + m g (3 rows), a_z = 0 (contact), f_z >= 0; task 1 wants a_x = 1, task 2 wants a_x = −1 and
+    f_z = −5 (pulling on the floor): task 2 must yield to task 1 and to unilaterality.
+    """
+    m, g = 2.0, np.array([0.0, 0.0, -9.81])
+    A_dyn = np.hstack([m * np.eye(3), -np.eye(3)])
+    levels = [
+        Level.equality(A_dyn, m * g, "dynamics"),
+        Level.equality(np.array([[0, 0, 1, 0, 0, 0.0]]), [0.0], "contact"),
+        Level(np.array([[0, 0, 0, 0, 0, 1.0]]), [0.0], [np.inf], "f_perp >= 0"),
+        Level.equality(np.array([[1.0, 0, 0, 0, 0, 0]]), [1.0], "task 1"),
+        Level.equality(np.array([[1.0, 0, 0, 0, 0, 0], [0, 0, 0, 0, 0, 1.0]]), [-1.0, -5.0], "task 2"),
+    ]
+    sol = solve(levels)
+    a, f = sol.x[:3], sol.x[3:]
+    assert a[0] == pytest.approx(1.0) and a[2] == pytest.approx(0.0, abs=1e-9)
+    assert f[2] == pytest.approx(m * 9.81)          # the floor carries the weight
+    assert f[0] == pytest.approx(m * 1.0)           # friction force makes the acceleration
+    assert sol.slack_norms[:4].max() < 1e-9 and sol.slack_norms[4] > 1.0
+    np.testing.assert_allclose(sol.slack_norms, solve_reference(levels).slack_norms, atol=1e-6)
+
+
+@pytest.mark.parametrize("make, message", [
+    (lambda: Level(np.ones((2, 3)), np.zeros(3), np.zeros(2), "dyn"), "level 'dyn': A has 2 rows"),
+    (lambda: Level(np.array([[np.nan, 1.0]]), [0.0], [1.0], "task"), "level 'task': A contains NaN"),
+    (lambda: Level(np.ones((1, 2)), [1.0], [0.0], "limits"), "level 'limits': lb > ub in row 0"),
+    (lambda: Level(np.ones((1, 2)), [np.nan], [0.0], "x"), "level 'x': lb or ub contains NaN"),
+])
+def test_bad_levels_name_the_level(make, message):
+    with pytest.raises(HqpInputError, match=message):
+        make()
+
+
+def test_column_mismatch_names_the_level():
+    with pytest.raises(HqpInputError, match="level 1 'b'"):
+        solve([Level(np.ones((1, 3)), [0.0], [0.0], "a"), Level(np.ones((1, 4)), [0.0], [0.0], "b")])
