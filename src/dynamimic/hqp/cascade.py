@@ -138,9 +138,7 @@ def solve(levels: list[Level], n: int | None = None) -> Solution:
         if z is None:
             return _result(levels, space.x0, "solver_failure", k, f"daqp exit flag {exitflag}", qp_solves, fallbacks)
         space.x0 = space.x0 + space.Z @ z
-        x_now = space.x0
-        w = level.violation(x_now)
-        fixed = eq | (w > VIOLATED_TOL * (1.0 + np.abs(level.A @ x_now)))
+        fixed = eq | (level.violation(space.x0) > VIOLATED_TOL * (1.0 + np.abs(level.A @ space.x0)))
         keep = ~fixed
         space.hold_inequalities(level.A[keep], level.lb[keep], level.ub[keep])
         space.fix_rows(level.A[fixed])

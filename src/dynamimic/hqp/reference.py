@@ -27,10 +27,8 @@ class _Held:
         self.Ain, self.lo, self.hi = np.zeros((0, n)), np.zeros(0), np.zeros(0)
 
     def hold(self, level: Level, x: np.ndarray):
-        x_now = x
-        w = level.violation(x)
-        fixed = level.is_equality | (w > VIOLATED_TOL * (1.0 + np.abs(level.A @ x_now)))
         Ax = level.A @ x
+        fixed = level.is_equality | (level.violation(x) > VIOLATED_TOL * (1.0 + np.abs(Ax)))
         keep = ~fixed
         tol = _HOLD_TOL * (1.0 + np.abs(Ax[keep]))
         self.Aeq = np.vstack([self.Aeq, level.A[fixed]])
@@ -42,9 +40,8 @@ class _Held:
 
 def _proxqp(H, g, A, b, C, lo, hi):
     """Solve min ½yᵀHy + gᵀy s.t. A y = b, lo <= C y <= hi; None on failure."""
-    n = H.shape[0]
-    none = lambda rows: (np.zeros((0, n)), np.zeros(0)) if rows == 0 else None
-    A, b = none(A.shape[0]) or (A, b)
+    if A.shape[0] == 0:
+        A, b = None, None
     res = proxsuite.proxqp.dense.solve(H, g, A, b, C, lo, hi, eps_abs=_EPS_ABS, eps_rel=0.0, max_iter=100000)
     if res.info.status != proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED:
         return None, str(res.info.status)
