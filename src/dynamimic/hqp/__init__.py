@@ -7,7 +7,7 @@
 Level k minimises ‖w_k‖² over x subject to  lb_k − w_k ≤ A_k x ≤ ub_k + w_k  (w_k ≥ 0: the violation of
 each row), with every earlier level held at the violation w*_j it reached. A row with lb == ub is an
 equality; ±inf makes a row one-sided. Where the hierarchy leaves x free, x is the least-norm solution.
-`solve_reference` is a plain cascade, one dense QP per level (quadprog), used to check `solve`.
+`solve_reference` is a plain cascade, one dense QP per level (ProxQP), used to check `solve`.
 """
 
 from .levels import HqpInputError, Level, Solution
