@@ -10,11 +10,12 @@ orthonormal columns) intersected with the held inequality rows. Each level is th
   violated inequality rows (whose optimal values are unique) are fixed through the nullspace, and the
   satisfied inequality rows join the held set.
 
-Where the hierarchy leaves x free, a last step returns the least-norm x. Exactness: the QP stages
-carry a proximal term ε‖z‖² with ε = 1e-8 (raised to 1e-6, then 1e-4, only
-when daqp fails on a degenerate level) (relative to the unit weight of the slacks), so slack norms
-agree with the exact cascade to about 1e-7 of the problem's scale (tests hold 1e-6); rank decisions use singular values
-above 1e-9 · max(1, σ_max).
+Where the hierarchy leaves x free, a last step returns the least-norm x.
+
+Exactness: the QP stages carry a proximal term ε‖z‖² (slacks have unit weight) with ε = 1e-8, raised
+to 1e-6 then 1e-4, and finally handed to ProxQP, only when daqp fails on a degenerate level. Slack
+norms agree with the exact cascade to about 1e-7 of the problem's scale (the tests hold 1e-4 relative,
+for the raised-ε cases). Rank decisions keep singular values above 1e-9 · max(1, σ_max).
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ import daqp
 import numpy as np
 import proxsuite
 
-from .levels import FEASIBILITY_TOL, VIOLATED_TOL, Level, Solution, check_levels
+from .levels import FEASIBILITY_TOL, Level, Solution, check_levels, make_solution
 
 _EPS_Z = 1e-8
 _EPS_LADDER = (_EPS_Z, 1e-6, 1e-4)  # retried on a solver failure
@@ -51,8 +52,7 @@ class _Subspace:
         if A.shape[0] == 0 or self.free == 0:
             return
         _, s, Vt = np.linalg.svd(A @ self.Z, full_matrices=True)
-        r = int(np.sum(s > _RANK_TOL * max(1.0, s[0] if s.size else 0.0)))
-        self.Z = self.Z @ Vt[r:].T
+        self.Z = self.Z @ Vt[_rank(s):].T
 
     def hold_inequalities(self, A, lo, hi) -> None:
         """Hold rows that x0 satisfies; the bounds widen by a round-off tolerance and, where the QP
@@ -70,11 +70,15 @@ class _Subspace:
         return bool(np.all(Ax >= self.lo) and np.all(Ax <= self.hi))
 
 
-def _least_squares(C: np.ndarray, d: np.ndarray) -> np.ndarray:
-    """Least-norm least-squares solution of C z ≈ d."""
-    U, s, Vt = np.linalg.svd(C, full_matrices=False)
-    r = int(np.sum(s > _RANK_TOL * max(1.0, s[0] if s.size else 0.0)))
-    return Vt[:r].T @ ((U[:, :r].T @ d) / s[:r])
+def _rank(s: np.ndarray) -> int:
+    return int(np.sum(s > _RANK_TOL * max(1.0, s[0] if s.size else 0.0)))
+
+
+def _least_squares(C: np.ndarray, d: np.ndarray):
+    """Least-norm least-squares solution of C z ≈ d, and a basis of the nullspace of C (one SVD)."""
+    U, s, Vt = np.linalg.svd(C, full_matrices=True)
+    r = _rank(s)
+    return Vt[:r].T @ ((U[:, :r].T @ d) / s[:r]), Vt[r:].T
 
 
 def _level_qp(space: _Subspace, level: Level):
@@ -106,8 +110,8 @@ def _level_qp(space: _Subspace, level: Level):
     # Last resort on a degenerate level: ProxQP, whose proximal method takes the semidefinite cost and
     # dependent rows as they are (counted in Solution.info["fallbacks"]).
     H[np.arange(r), np.arange(r)] = 0.0
-    res = proxsuite.proxqp.dense.solve(H, np.zeros(r + m), None, None, Aqp, np.maximum(lo, -_BIG),
-                                       np.minimum(hi, _BIG), eps_abs=1e-10, eps_rel=0.0, max_iter=100000)
+    res = proxsuite.proxqp.dense.solve(H, np.zeros(r + m), None, None, Aqp, lo, hi,
+                                       eps_abs=1e-10, eps_rel=0.0, max_iter=100000)
     if res.info.status == proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED:
         return res.x[:r], _FALLBACK
     return None, exitflag
@@ -122,11 +126,11 @@ def solve(levels: list[Level], n: int | None = None) -> Solution:
             continue
         eq = level.is_equality
         if eq.all():
-            z = _least_squares(level.A @ space.Z, level.lb - level.A @ space.x0)
+            z, nullspace = _least_squares(level.A @ space.Z, level.lb - level.A @ space.x0)
             x_try = space.x0 + space.Z @ z
             if space.held_satisfied(x_try):
                 space.x0 = x_try
-                space.fix_rows(level.A)
+                space.Z = space.Z @ nullspace
                 continue
         elif np.all(level.violation(space.x0) <= FEASIBILITY_TOL):
             space.hold_inequalities(level.A[~eq], level.lb[~eq], level.ub[~eq])
@@ -135,17 +139,20 @@ def solve(levels: list[Level], n: int | None = None) -> Solution:
         z, exitflag = _level_qp(space, level)
         qp_solves += 1
         fallbacks += exitflag == _FALLBACK
+        info = {"qp_solves": qp_solves, "fallbacks": int(fallbacks)}
         if z is None:
-            return _result(levels, space.x0, "solver_failure", k, f"daqp exit flag {exitflag}", qp_solves, fallbacks)
+            return make_solution(levels, space.x0, "solver_failure", k,
+                                 f"daqp (exit flag {exitflag}) and ProxQP both failed", info)
         space.x0 = space.x0 + space.Z @ z
-        fixed = eq | (level.violation(space.x0) > VIOLATED_TOL * (1.0 + np.abs(level.A @ space.x0)))
+        fixed = level.rows_to_fix(space.x0)
         keep = ~fixed
         space.hold_inequalities(level.A[keep], level.lb[keep], level.ub[keep])
         space.fix_rows(level.A[fixed])
+    info = {"qp_solves": qp_solves, "fallbacks": int(fallbacks)}
     x = _least_norm(space)
     if x is None:
-        return _result(levels, space.x0, "solver_failure", len(levels), "daqp failed in the least-norm step", qp_solves, fallbacks)
-    return _result(levels, x, "optimal", None, "", qp_solves, fallbacks)
+        return make_solution(levels, space.x0, "solver_failure", len(levels), "daqp failed in the least-norm step", info)
+    return make_solution(levels, x, info=info)
 
 
 def _least_norm(space: _Subspace) -> np.ndarray | None:
@@ -162,7 +169,3 @@ def _least_norm(space: _Subspace) -> np.ndarray | None:
     z, _, exitflag, _ = daqp.solve(np.eye(space.free), space.Z.T @ space.x0, Ch, hi, lo, primal_tol=1e-10)
     return None if exitflag < 1 else space.x0 + space.Z @ z
 
-
-def _result(levels, x, status, failed, message, qp_solves, fallbacks):
-    return Solution(x, [lvl.violation(x) for lvl in levels], status, failed, message,
-                    {"qp_solves": qp_solves, "fallbacks": int(fallbacks)})

@@ -64,6 +64,14 @@ class Level:
         Ax = self.A @ x
         return np.maximum(0.0, np.maximum(self.lb - Ax, Ax - self.ub))
 
+    def rows_to_fix(self, x: np.ndarray) -> np.ndarray:
+        """Rows whose value is unique at this level's optimum x: equalities and violated rows.
+
+        Both solvers hold these rows at their value for the levels below; the other rows stay
+        inequalities. Violations under VIOLATED_TOL·(1 + |A x|) are QP round-off on an active row.
+        """
+        return self.is_equality | (self.violation(x) > VIOLATED_TOL * (1.0 + np.abs(self.A @ x)))
+
 
 @dataclass
 class Solution:
@@ -86,6 +94,11 @@ class Solution:
     def feasible_levels(self) -> np.ndarray:
         """Per level: True when every row holds (an infeasible level gets its least-squares compromise)."""
         return np.array([bool(np.all(w <= 1e-7)) for w in self.slacks])
+
+
+def make_solution(levels: list[Level], x: np.ndarray, status: str = "optimal", failed: int | None = None,
+                  message: str = "", info: dict | None = None) -> Solution:
+    return Solution(x, [lvl.violation(x) for lvl in levels], status, failed, message, info or {})
 
 
 def check_levels(levels: list[Level], n: int | None) -> int:

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 import proxsuite
 
-from .levels import VIOLATED_TOL, Level, Solution, check_levels
+from .levels import Level, Solution, check_levels, make_solution
 
 _HOLD_TOL = 1e-8  # widening of held inequality rows, for ProxQP's accuracy
 _EPS_ABS = 1e-10
@@ -28,7 +28,7 @@ class _Held:
 
     def hold(self, level: Level, x: np.ndarray):
         Ax = level.A @ x
-        fixed = level.is_equality | (level.violation(x) > VIOLATED_TOL * (1.0 + np.abs(Ax)))
+        fixed = level.rows_to_fix(x)
         keep = ~fixed
         tol = _HOLD_TOL * (1.0 + np.abs(Ax[keep]))
         self.Aeq = np.vstack([self.Aeq, level.A[fixed]])
@@ -64,14 +64,11 @@ def solve_reference(levels: list[Level], n: int | None = None) -> Solution:
         hi = np.concatenate([held.hi, level.ub])
         y, error = _proxqp(H, np.zeros(n + m), A, held.veq, C, lo, hi)
         if y is None:
-            return _result(levels, x, "solver_failure", k, f"proxqp: {error}")
+            return make_solution(levels, x, "solver_failure", k, f"proxqp: {error}")
         x = y[:n]
         held.hold(level, x)
     y, error = _proxqp(np.eye(n), np.zeros(n), held.Aeq, held.veq, held.Ain, held.lo, held.hi)
     if y is None:
-        return _result(levels, x, "solver_failure", len(levels), f"proxqp (least-norm stage): {error}")
-    return _result(levels, y, "optimal", None, "")
+        return make_solution(levels, x, "solver_failure", len(levels), f"proxqp (least-norm stage): {error}")
+    return make_solution(levels, y)
 
-
-def _result(levels, x, status, failed, message):
-    return Solution(x, [lvl.violation(x) for lvl in levels], status, failed, message)
