@@ -38,6 +38,56 @@ def cmd_retarget(args) -> None:
     print(f"wrote {Path(args.output) / 'reference.npz'} and {Path(args.output) / 'retarget.json'}")
 
 
+def _dynamics(robot_name: str, out: Path, options, duration: float | None, posture_kp: float,
+              feedforward: bool) -> dict:
+    """Inverse dynamics on DIR/reference.npz: writes DIR/motion.npz and returns the dynamics metrics."""
+    from .analysis import dynamics_metrics
+    from .control import ReferenceTrajectory, default_stack, run_inverse_dynamics
+    from .retarget.solver import ReferenceMotion
+    from .robot import load_robot
+
+    robot = load_robot(robot_name)
+    reference = ReferenceTrajectory(ReferenceMotion.load(out / "reference.npz"), robot)
+    stack = default_stack(robot, reference, posture_kp=posture_kp, feedforward=feedforward)
+    motion = run_inverse_dynamics(robot, reference, stack, options, duration, progress=True)
+    metrics = dynamics_metrics(motion, robot, reference, motion.step_times, options.dt)
+    motion.save(out / "motion.npz")
+    return metrics
+
+
+def _dynamics_summary(m: dict) -> str:
+    return (f"{m['steps']} steps of {m['dt'] * 1e3:g} ms, {m['step_time_us_median']:.0f} us/step (real-time x"
+            f"{m['realtime_factor']:.2f}); dynamics residual {m['max_dynamics_residual']:.1e} N.m, min normal force "
+            f"{m['min_normal_force']:.1e} N, contact drift {m['max_contact_drift_m'] * 1e3:.2f} mm, ZMP margin "
+            f"{m['min_zmp_margin_m'] * 1e3:.1f} mm, posture rms {m['posture_rms_rad']:.3f} rad, "
+            f"HQP failures {m['hqp_failures']}")
+
+
+def _options(args):
+    from .control import DynamicsOptions
+
+    return DynamicsOptions(dt=args.dt, friction=not args.no_friction, torque_limits=not args.no_torque_limits,
+                           joint_limits=not args.no_joint_limits)
+
+
+def _run_pipeline(clip: Path, args, out: Path) -> None:
+    from .io import write_json
+
+    report = _retarget(clip, args.robot, out, getattr(args, "bvh_scale", None))
+    print(_summary(report))
+    metrics = _dynamics(args.robot, out, _options(args), args.duration, args.posture_kp, args.feedforward)
+    print(_dynamics_summary(metrics))
+    write_json(out / "metrics.json", {"retarget": report, "dynamics": metrics})
+    print(f"wrote {out / 'reference.npz'}, {out / 'motion.npz'} and {out / 'metrics.json'}")
+
+
+def cmd_run(args) -> None:
+    clip = Path(args.mocap)
+    if not clip.is_file():
+        raise InputError(str(clip), "mocap file not found")
+    _run_pipeline(clip, args, Path(args.output))
+
+
 def cmd_demo(args) -> None:
     from .mocap.demo import write_demo_dance
 
@@ -45,9 +95,18 @@ def cmd_demo(args) -> None:
     out.mkdir(parents=True, exist_ok=True)
     clip = write_demo_dance(out / "demo_dance.bvh")
     print(f"wrote the demo dance {clip}")
-    report = _retarget(clip, args.robot, out, None)
-    print(_summary(report))
-    print(f"wrote {out / 'reference.npz'} and {out / 'retarget.json'}")
+    _run_pipeline(clip, args, out)
+
+
+def _dynamics_arguments(p) -> None:
+    p.add_argument("--robot", default="talos")
+    p.add_argument("--dt", type=float, default=1e-3, help="control period, s (default 0.001)")
+    p.add_argument("--duration", type=float, default=None, help="simulate only the first seconds")
+    p.add_argument("--posture-kp", type=float, default=100.0, help="posture gain λp, 1/s² (λv = 2√λp)")
+    p.add_argument("--feedforward", action="store_true", help="add q̈* to the posture PD (eq. 17 has none)")
+    p.add_argument("--no-friction", action="store_true", help="leave tangential forces free, as the paper")
+    p.add_argument("--no-torque-limits", action="store_true")
+    p.add_argument("--no-joint-limits", action="store_true", help="no position/velocity limits on q̈")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -60,9 +119,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--bvh-scale", type=float, default=None,
                    help="metres per BVH unit (default: guessed; CMU units for cgspeed skeletons)")
     p.set_defaults(func=cmd_retarget)
+    p = sub.add_parser("run", help="mocap clip -> retargeting -> inverse dynamics at 1 kHz (paper §II-V)")
+    p.add_argument("--mocap", required=True, help="a .bvh file or a 6D-body .csv file")
+    p.add_argument("-o", "--output", required=True, help="output folder")
+    p.add_argument("--bvh-scale", type=float, default=None, help="metres per BVH unit (default: guessed)")
+    _dynamics_arguments(p)
+    p.set_defaults(func=cmd_run)
     p = sub.add_parser("demo", help="generate the embedded demo dance and run the pipeline on it")
-    p.add_argument("--robot", default="talos")
     p.add_argument("-o", "--output", default="out/demo", help="output folder (default out/demo)")
+    _dynamics_arguments(p)
     p.set_defaults(func=cmd_demo)
     return parser
 

@@ -10,7 +10,8 @@ orthonormal columns) intersected with the held inequality rows. Each level is th
   violated inequality rows (whose optimal values are unique) are fixed through the nullspace, and the
   satisfied inequality rows join the held set.
 
-Where the hierarchy leaves x free, a last step returns the least-norm x.
+Where the hierarchy leaves x free, a last step returns the least-norm x (info["least_norm"] is False
+in the rare case where every solver failed that step and x is the last level's optimum instead).
 
 Exactness: the QP stages carry a proximal term ε‖z‖² (slacks have unit weight) with ε = 1e-8, raised
 to 1e-6 then 1e-4, and finally handed to ProxQP, only when daqp fails on a degenerate level. Slack
@@ -31,6 +32,7 @@ _EPS_LADDER = (_EPS_Z, 1e-6, 1e-4)  # retried on a solver failure
 _RANK_TOL = 1e-9
 _BIG = 1e30
 _FALLBACK = 100  # exit code marking a level solved by the ProxQP fallback
+_PROXQP_MAX_ITER = 1000  # bounds the time of a fallback (a hard case took minutes at 1e5)
 
 
 class _Subspace:
@@ -52,7 +54,16 @@ class _Subspace:
         if A.shape[0] == 0 or self.free == 0:
             return
         _, s, Vt = np.linalg.svd(A @ self.Z, full_matrices=True)
-        self.Z = self.Z @ Vt[_rank(s):].T
+        self.restrict(Vt[_rank(s):].T)
+
+    def restrict(self, basis: np.ndarray) -> None:
+        """Z <- Z basis; held rows that no longer depend on z are constant from now on and dropped (a
+        row 0·z within bounds that hold only to round-off would make every later QP infeasible)."""
+        self.Z = self.Z @ basis
+        if self.Ain.shape[0]:
+            live = np.linalg.norm(self.Ain @ self.Z, axis=1) > _RANK_TOL * np.maximum(1.0, np.linalg.norm(self.Ain, axis=1))
+            if not live.all():
+                self.Ain, self.lo, self.hi = self.Ain[live], self.lo[live], self.hi[live]
 
     def hold_inequalities(self, A, lo, hi) -> None:
         """Hold rows that x0 satisfies; the bounds widen by a round-off tolerance and, where the QP
@@ -63,11 +74,25 @@ class _Subspace:
         self.lo = np.concatenate([self.lo, np.minimum(lo - tol, Ax)])
         self.hi = np.concatenate([self.hi, np.maximum(hi + tol, Ax)])
 
+    def include_x0(self) -> None:
+        """Widen the held rows to contain x0 after a QP moved it: the QP holds them only to its
+        tolerance, and z = 0 must stay feasible for the levels below (the widening is round-off)."""
+        if self.Ain.shape[0]:
+            Ax = self.Ain @ self.x0
+            self.lo = np.minimum(self.lo, Ax)
+            self.hi = np.maximum(self.hi, Ax)
+
     def held_satisfied(self, x: np.ndarray) -> bool:
         if self.Ain.shape[0] == 0:
             return True
         Ax = self.Ain @ x
         return bool(np.all(Ax >= self.lo) and np.all(Ax <= self.hi))
+
+
+def _within(Ax: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> bool:
+    """Check a QP's answer: daqp has returned "optimal" with rows violated by several units."""
+    tol = 1e-7 * (1.0 + np.abs(Ax))
+    return bool(np.all(Ax >= lo - tol) and np.all(Ax <= hi + tol))
 
 
 def _rank(s: np.ndarray) -> int:
@@ -105,14 +130,14 @@ def _level_qp(space: _Subspace, level: Level):
     for eps in _EPS_LADDER:  # daqp can report a degenerate problem infeasible when ε is tiny
         H[np.arange(r), np.arange(r)] = eps
         y, _, exitflag, _ = daqp.solve(H, np.zeros(r + m), Aqp, hi, lo, sense, primal_tol=1e-10)
-        if exitflag >= 1:
+        if exitflag >= 1 and _within(Aqp @ y, lo, hi):
             return y[:r], exitflag
     # Last resort on a degenerate level: ProxQP, whose proximal method takes the semidefinite cost and
     # dependent rows as they are (counted in Solution.info["fallbacks"]).
     H[np.arange(r), np.arange(r)] = 0.0
     res = proxsuite.proxqp.dense.solve(H, np.zeros(r + m), None, None, Aqp, lo, hi,
-                                       eps_abs=1e-10, eps_rel=0.0, max_iter=100000)
-    if res.info.status == proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED:
+                                       eps_abs=1e-10, eps_rel=0.0, max_iter=_PROXQP_MAX_ITER)
+    if res.info.status == proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED and _within(Aqp @ res.x, lo, hi):
         return res.x[:r], _FALLBACK
     return None, exitflag
 
@@ -130,7 +155,7 @@ def solve(levels: list[Level], n: int | None = None) -> Solution:
             x_try = space.x0 + space.Z @ z
             if space.held_satisfied(x_try):
                 space.x0 = x_try
-                space.Z = space.Z @ nullspace
+                space.restrict(nullspace)
                 continue
         elif np.all(level.violation(space.x0) <= FEASIBILITY_TOL):
             space.hold_inequalities(level.A[~eq], level.lb[~eq], level.ub[~eq])
@@ -144,28 +169,35 @@ def solve(levels: list[Level], n: int | None = None) -> Solution:
             return make_solution(levels, space.x0, "solver_failure", k,
                                  f"daqp (exit flag {exitflag}) and ProxQP both failed", info)
         space.x0 = space.x0 + space.Z @ z
+        space.include_x0()
         fixed = level.rows_to_fix(space.x0)
         keep = ~fixed
         space.hold_inequalities(level.A[keep], level.lb[keep], level.ub[keep])
         space.fix_rows(level.A[fixed])
-    info = {"qp_solves": qp_solves, "fallbacks": int(fallbacks)}
-    x = _least_norm(space)
-    if x is None:
-        return make_solution(levels, space.x0, "solver_failure", len(levels), "daqp failed in the least-norm step", info)
+    x, least_norm = _least_norm(space)
+    info = {"qp_solves": qp_solves, "fallbacks": int(fallbacks), "least_norm": least_norm}
     return make_solution(levels, x, info=info)
 
 
-def _least_norm(space: _Subspace) -> np.ndarray | None:
-    """min ‖x0 + Z z‖ over the held inequalities."""
+def _least_norm(space: _Subspace) -> tuple[np.ndarray, bool]:
+    """min ‖x0 + Z z‖ over the held inequalities; (x, True), or (x0, False) where every solver failed.
+
+    x0 is already lexicographically optimal, so the fallback only loses the least-norm tie-break.
+    daqp is retried with a looser primal tolerance: with many held rows active at once (a QP's
+    round-off leaves z = 0 outside them by ~1e-12) it can call the set infeasible at 1e-10. (ProxQP,
+    tried here as well, took seconds on those cases and failed too.)
+    """
     if space.free == 0:
-        return space.x0
+        return space.x0, True
     x_proj = space.x0 - space.Z @ (space.Z.T @ space.x0)
     if space.held_satisfied(x_proj):
-        return x_proj
+        return x_proj, True
     Ch = space.Ain @ space.Z
     Ah0 = space.Ain @ space.x0
     lo = np.r_[np.full(space.free, -_BIG), np.maximum(space.lo - Ah0, -_BIG)]
     hi = np.r_[np.full(space.free, _BIG), np.minimum(space.hi - Ah0, _BIG)]
-    z, _, exitflag, _ = daqp.solve(np.eye(space.free), space.Z.T @ space.x0, Ch, hi, lo, primal_tol=1e-10)
-    return None if exitflag < 1 else space.x0 + space.Z @ z
-
+    for tol in (1e-10, 1e-8, 1e-6):
+        z, _, exitflag, _ = daqp.solve(np.eye(space.free), space.Z.T @ space.x0, Ch, hi, lo, primal_tol=tol)
+        if exitflag >= 1 and _within(Ch @ z, lo[space.free:], hi[space.free:]):
+            return space.x0 + space.Z @ z, True
+    return space.x0, False

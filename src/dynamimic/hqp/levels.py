@@ -27,24 +27,36 @@ class Level:
     name: str = ""
 
     def __post_init__(self):
-        self.A = np.atleast_2d(np.asarray(self.A, dtype=float))
-        self.lb = np.atleast_1d(np.asarray(self.lb, dtype=float)).ravel()
-        self.ub = np.atleast_1d(np.asarray(self.ub, dtype=float)).ravel()
-        label = f"level {self.name!r}" if self.name else "level"
-        if self.A.size == 0:
-            self.A = self.A.reshape(0, self.A.shape[-1] if self.A.ndim == 2 else 0)
+        self.A = np.asarray(self.A, dtype=float)
+        if self.A.ndim != 2:
+            self.A = np.atleast_2d(self.A)
+            if self.A.size == 0:
+                self.A = self.A.reshape(0, self.A.shape[-1] if self.A.ndim == 2 else 0)
+        self.lb = np.asarray(self.lb, dtype=float).reshape(-1)
+        self.ub = np.asarray(self.ub, dtype=float).reshape(-1)
         m = self.A.shape[0]
         if self.lb.shape != (m,) or self.ub.shape != (m,):
-            raise HqpInputError(f"{label}: A has {m} rows but lb has {self.lb.size} and ub {self.ub.size}")
-        if not np.all(np.isfinite(self.A)):
-            raise HqpInputError(f"{label}: A contains NaN or inf")
-        if np.any(np.isnan(self.lb)) or np.any(np.isnan(self.ub)):
-            raise HqpInputError(f"{label}: lb or ub contains NaN")
-        bad = np.flatnonzero(self.lb > self.ub)
-        if bad.size:
-            raise HqpInputError(f"{label}: lb > ub in row {int(bad[0])} ({self.lb[bad[0]]} > {self.ub[bad[0]]})")
-        if np.any(self.lb == np.inf) or np.any(self.ub == -np.inf):
-            raise HqpInputError(f"{label}: a row bounded by lb = +inf or ub = -inf can never hold")
+            raise HqpInputError(f"{self._label}: A has {m} rows but lb has {self.lb.size} and ub {self.ub.size}")
+        # One pass per array on the usual path (this runs for every level of every control step).
+        if not np.isfinite(self.A).all():
+            raise HqpInputError(f"{self._label}: A contains NaN or inf")
+        if not (self.lb <= self.ub).all():
+            if np.isnan(self.lb).any() or np.isnan(self.ub).any():
+                raise HqpInputError(f"{self._label}: lb or ub contains NaN")
+            bad = int(np.flatnonzero(self.lb > self.ub)[0])
+            raise HqpInputError(f"{self._label}: lb > ub in row {bad} ({self.lb[bad]} > {self.ub[bad]})")
+        if (self.lb == np.inf).any() or (self.ub == -np.inf).any():
+            raise HqpInputError(f"{self._label}: a row bounded by lb = +inf or ub = -inf can never hold")
+
+    @property
+    def _label(self) -> str:
+        return f"level {self.name!r}" if self.name else "level"
+
+    def subset(self, rows: np.ndarray) -> "Level":
+        """The level restricted to some rows (no re-validation: the rows were checked)."""
+        sub = object.__new__(Level)
+        sub.A, sub.lb, sub.ub, sub.name = self.A[rows], self.lb[rows], self.ub[rows], self.name
+        return sub
 
     @classmethod
     def equality(cls, A, b, name: str = "") -> "Level":

@@ -172,10 +172,20 @@ def retarget(bodies: BodyTrajectories, robot: RobotModel, progress: bool | None 
     rot_err = np.empty((T, len(calib.links)))
     iterations = 0
     q = _initial_configuration(robot, P[0, 0], R[0, 0])
+    # The first frame has no previous frame: re-solve it from its own result until the pull toward the
+    # "previous" frame no longer moves it (otherwise the initial guess leaks into frame 0 and the
+    # reference starts with a jump between frames 0 and 1).
+    for _ in range(20):
+        q_next, it = ik.solve(q, P[0], R[0], max_iter=50)
+        iterations += it
+        converged = np.max(np.abs(pin.difference(robot.model, q, q_next))) < 1e-6
+        q = q_next
+        if converged:
+            break
     show = sys.stderr.isatty() if progress is None else progress
     start = time.perf_counter()
     for t in tqdm(range(T), desc="retarget", unit="frame", disable=not show, leave=False):
-        q, it = ik.solve(q, P[t], R[t], max_iter=50 if t == 0 else max_iter)
+        q, it = ik.solve(q, P[t], R[t], max_iter=max_iter)
         iterations += it
         q_all[t] = q
         for k, link in enumerate(calib.links):

@@ -1,0 +1,112 @@
+"""Figures of metrics.json, recomputed from the saved arrays of a Motion alone.
+
+The dynamics residual does not reuse the controller's matrices: each vertex force becomes a spatial
+force on its sole's parent joint and pinocchio.rnea(q, v, a, f_ext) gives the torques it needs; the
+residual is that minus (0, τ).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+from scipy.spatial import ConvexHull
+
+from ..robot.model import RobotModel
+
+
+def dynamics_residuals(motion, robot: RobotModel) -> np.ndarray:
+    """Per step, max |rnea(q, v, a, f_ext) − (0, τ)| in N·m (N on the free flyer's linear rows)."""
+    model = robot.model
+    data = model.createData()
+    frame_ids = [robot.frame_id(f) for f in motion.contact_frames]
+    parents = [model.frames[f].parentJoint for f in frame_ids]
+    out = np.empty(len(motion.t))
+    for k in range(len(motion.t)):
+        q = motion.q[k]
+        pin.framesForwardKinematics(model, data, q)
+        fext = pin.StdVec_Force()
+        for _ in range(model.njoints):
+            fext.append(pin.Force.Zero())
+        for j, (fid, parent) in enumerate(zip(frame_ids, parents)):
+            if not motion.contact_active[k, j]:
+                continue
+            M = data.oMf[fid]
+            points = motion.contact_vertices[j] @ M.rotation.T + M.translation
+            f = motion.f_vertices[k, j]
+            world = pin.Force(f.sum(axis=0), np.cross(points, f).sum(axis=0))  # about the world origin
+            fext[parent] = fext[parent] + data.oMi[parent].actInv(world)
+        tau = pin.rnea(model, data, q, motion.v[k], motion.a[k], fext)
+        out[k] = np.abs(tau - np.r_[np.zeros(6), motion.tau[k]]).max()
+    return out
+
+
+def vertex_positions(motion, robot: RobotModel) -> np.ndarray:
+    """(T, C, np, 3) world positions of the contact vertices."""
+    model = robot.model
+    data = model.createData()
+    frame_ids = [robot.frame_id(f) for f in motion.contact_frames]
+    out = np.empty(motion.f_vertices.shape)
+    for k in range(len(motion.t)):
+        pin.framesForwardKinematics(model, data, motion.q[k])
+        for j, fid in enumerate(frame_ids):
+            M = data.oMf[fid]
+            out[k, j] = motion.contact_vertices[j] @ M.rotation.T + M.translation
+    return out
+
+
+def support_margin(point_xy: np.ndarray, vertices_xy: np.ndarray) -> float:
+    """Distance from a point to the edge of the convex hull of vertices: positive inside, negative outside."""
+    hull = ConvexHull(vertices_xy)
+    # hull.equations: n·x + c <= 0 inside, n unit; the margin is the smallest distance to an edge line
+    return float(-np.max(hull.equations[:, :2] @ point_xy + hull.equations[:, 2]))
+
+
+def contact_drift(motion, positions: np.ndarray) -> float:
+    """Largest motion of an active sole (mean of its vertices) from where its contact phase began."""
+    worst = 0.0
+    for j in range(len(motion.contact_frames)):
+        centre = positions[:, j].mean(axis=1)
+        active = motion.contact_active[:, j]
+        start = None
+        for k in range(len(active)):
+            if active[k] and (k == 0 or not active[k - 1]):
+                start = centre[k]
+            if active[k]:
+                worst = max(worst, float(np.linalg.norm(centre[k] - start)))
+    return worst
+
+
+def dynamics_metrics(motion, robot: RobotModel, reference=None, step_times: np.ndarray | None = None,
+                     dt: float | None = None) -> dict:
+    """The `dynamics` object of metrics.json (see the README for each field)."""
+    dt = float(motion.t[1] - motion.t[0]) if dt is None else dt
+    positions = vertex_positions(motion, robot)
+    residuals = dynamics_residuals(motion, robot)
+    active = motion.contact_active
+    fz = motion.f_vertices[..., 2]
+    margins = []
+    for k in range(len(motion.t)):
+        if active[k].any():
+            margins.append(support_margin(motion.zmp[k, :2], positions[k][active[k]].reshape(-1, 3)[:, :2]))
+    out = {
+        "steps": int(len(motion.t)),
+        "dt": dt,
+        "max_dynamics_residual": float(residuals.max()),
+        "min_normal_force": float(fz[active].min()) if active.any() else None,
+        "max_friction_violation_n": float(np.max(np.abs(motion.f_vertices[..., :2]) - robot.friction * fz[..., None],
+                                                 where=active[..., None, None], initial=-np.inf)) if active.any() else None,
+        "max_contact_drift_m": contact_drift(motion, positions),
+        "min_zmp_margin_m": float(min(margins)) if margins else None,
+        "hqp_failures": int(motion.hqp_failures),
+        "contact_fraction": {f: float(active[:, j].mean()) for j, f in enumerate(motion.contact_frames)},
+        "max_torque_ratio": float(np.abs(motion.tau / np.where(robot.model.effortLimit[6:] > 0,
+                                                                 robot.model.effortLimit[6:], np.inf)).max()),
+    }
+    if reference is not None:
+        q_ref = np.array([reference.joints(t)[0] for t in motion.t])
+        out["posture_rms_rad"] = float(np.sqrt(np.mean((motion.q[:, 7:] - q_ref) ** 2)))
+    if step_times is not None and step_times.size:
+        out["step_time_us_median"] = float(np.median(step_times) * 1e6)
+        out["step_time_us_p95"] = float(np.percentile(step_times, 95) * 1e6)
+        out["realtime_factor"] = float(dt * len(step_times) / step_times.sum())
+    return out

@@ -1,0 +1,89 @@
+"""Rigid planar contacts with the vertex model (paper §II-B, eq. 2-9).
+
+A sole in contact carries one force f_i ∈ R³ (world frame, exerted by the floor on the robot) at each of
+its vertices. The vertex forces are the paper's (φc, f⊥) in another basis: the wrench at the sole
+origin is φc = G f with G = [I … I; [r_1]× … [r_np]×] (eq. 3, r_i the lever arms in world axes), and
+f⊥ = (f_1z, …, f_npz) ≥ 0 is eq. (4). Leaving f_x, f_y free spans exactly the paper's free rows of (6)
+(f_cx, f_cy, τ_cz).
+
+The optional friction pyramid |f_x|, |f_y| ≤ μ f_z (beyond the paper) is written with generators:
+f_i = Σ_k ρ_ik g_k, g_k = (±μ, 0, 1), (0, ±μ, 1), ρ ≥ 0. The solver's variables are then the ρ, and the
+cone is simple bounds. (As rows on f, a vertex with zero force has five active constraints in three
+unknowns, a degenerate corner on which the active-set QP reported false infeasibility.)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from ..robot.model import ContactSurface
+
+LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+class SoleContact:
+    """One sole held at its anchor: the placement it had when the contact was made.
+
+    Contact rows, eq. (2) with a stabilisation: J_c q̈ = −J̇_c q̇ − λp e − λv J_c q̇, e the 6D error of the
+    sole from its anchor (position, log of the rotation, world axes). λp = 0 gives the paper's exact
+    eq. (2); a small λp only removes the drift that the 1 ms integration accumulates.
+    """
+
+    def __init__(self, surface: ContactSurface, anchor: pin.SE3, friction: float | None, kp: float = 100.0):
+        self.surface = surface
+        self.frame_id = surface.frame_id
+        self.vertices = surface.vertices
+        self.anchor = anchor
+        self.kp, self.kd = kp, 2.0 * np.sqrt(kp)
+        per_vertex = _pyramid(friction) if friction is not None else np.eye(3)
+        self.per_vertex = per_vertex.shape[1]
+        nv = len(self.vertices)
+        # B (3np × n_forces): the solver's force variables -> vertex forces
+        self.basis = np.kron(np.eye(nv), per_vertex)
+        self._G = np.zeros((6, 3 * nv))
+        for i in range(nv):
+            self._G[:3, 3 * i:3 * i + 3] = np.eye(3)
+        # lower bounds of the variables: ρ >= 0, or f_z >= 0 with f_x, f_y free
+        self.lower = np.zeros(self.n_forces) if friction is not None else np.tile([-np.inf, -np.inf, 0.0], nv)
+        # per vertex: the row giving f_z from the variables
+        self.normal_rows = np.kron(np.eye(nv), per_vertex[2])
+
+    @property
+    def n_forces(self) -> int:
+        """Number of force variables."""
+        return self.per_vertex * len(self.vertices)
+
+    def jacobian(self, model, data) -> np.ndarray:
+        return pin.getFrameJacobian(model, data, self.frame_id, LWA)
+
+    def acceleration_rows(self, model, data, v: np.ndarray, J: np.ndarray):
+        """(J_c, rhs) of the contact's 6 acceleration rows."""
+        M = data.oMf[self.frame_id]
+        drift = pin.getFrameClassicalAcceleration(model, data, self.frame_id, LWA).vector
+        error = np.r_[M.translation - self.anchor.translation,
+                      pin.log3(M.rotation @ self.anchor.rotation.T)]
+        return J, -drift - self.kp * error - self.kd * (J @ v)
+
+    def generator(self, data) -> np.ndarray:
+        """G B (6 × n_forces): the force variables -> wrench at the sole origin (world axes)."""
+        r = self.vertices @ data.oMf[self.frame_id].rotation.T  # lever arms, world axes
+        G = self._G
+        # the moment block of each vertex is [r_i]×
+        G[3, 1::3], G[3, 2::3] = -r[:, 2], r[:, 1]
+        G[4, 0::3], G[4, 2::3] = r[:, 2], -r[:, 0]
+        G[5, 0::3], G[5, 1::3] = -r[:, 1], r[:, 0]
+        return G @ self.basis
+
+    def vertex_positions(self, data) -> np.ndarray:
+        M = data.oMf[self.frame_id]
+        return self.vertices @ M.rotation.T + M.translation
+
+    def vertex_forces(self, variables: np.ndarray) -> np.ndarray:
+        """(np, 3) vertex forces, world frame, from the solver's force variables."""
+        return (self.basis @ variables).reshape(-1, 3)
+
+
+def _pyramid(mu: float) -> np.ndarray:
+    """Generators (columns) of the linearised friction cone |f_x|, |f_y| <= μ f_z."""
+    return np.array([[mu, -mu, 0.0, 0.0], [0.0, 0.0, mu, -mu], [1.0, 1.0, 1.0, 1.0]])

@@ -1,0 +1,186 @@
+"""One step of the inverse dynamics (paper §III-C): state -> levels -> (q̈, τ, vertex forces).
+
+The variable is x = (q̈, ρ), ρ the force variables of the active contacts (vertex forces, or their
+friction-pyramid coordinates, see contacts.py). τ is eliminated: the actuated
+rows of eq. (10) give it, τ = M_a q̈ + b_a − (Σ J_cᵀ G_c f)_a, so only the 6 free-flyer rows remain as
+the dynamics level. This gives the same motion and forces as x = (q̈, τ, φc, f⊥); where the hierarchy
+leaves x free, a last level asks q̈ = 0 and the least-norm tie-break then takes the smallest ‖f‖²
+among the forces left free (it spreads the load evenly over the vertices).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from ..hqp import Level, Solution, WorkingSetSolver
+from ..robot.model import RobotModel
+from .contacts import SoleContact
+from .stack import Stack
+from .tasks import State
+
+GRAVITY = 9.81
+
+
+@dataclass
+class DynamicsOptions:
+    """Switches and gains of the inverse dynamics; every constraint beyond the paper can be turned off."""
+
+    dt: float = 1e-3
+    friction: bool = True          # linearised friction pyramid at each vertex (μ from the robot YAML)
+    torque_limits: bool = True     # |τ| <= the URDF's effort limits
+    joint_limits: bool = True      # position (look-ahead `limit_horizon`) and velocity limits on q̈
+    limit_horizon: float = 0.05    # s: q + q̇ h + ½ q̈ h² stays within the position limits
+    contact_kp: float = 100.0      # contact drift stabilisation, 1/s² (0: the paper's exact eq. 2)
+    transition: float = 0.1        # s: a contact's load ramps in after landing and out before lift-off
+
+
+@dataclass
+class StepResult:
+    a: np.ndarray
+    tau: np.ndarray
+    forces: dict[str, np.ndarray]         # active contact frame -> (np, 3) vertex forces, world
+    vertex_positions: dict[str, np.ndarray]
+    solution: Solution
+
+
+class InverseDynamics:
+    def __init__(self, robot: RobotModel, stack: Stack, options: DynamicsOptions, t_end: float):
+        self.robot = robot
+        self.model = robot.model
+        self.data = robot.model.createData()
+        self.stack = stack
+        self.options = options
+        self.t_end = t_end
+        self.solver = WorkingSetSolver()
+        self.surfaces = {c.frame: c for c in robot.contacts}
+        self.active: dict[str, SoleContact] = {}
+        self.weight = pin.computeTotalMass(self.model) * GRAVITY
+        nv = self.model.nv
+        self._zero = np.zeros(nv)
+        tau_max = self.model.effortLimit[6:]
+        self._torque_rows = np.flatnonzero(np.isfinite(tau_max) & (tau_max > 0))
+        self._tau_max = tau_max[self._torque_rows]
+
+    # ----- state -----
+    def update(self, t: float, q: np.ndarray, v: np.ndarray) -> State:
+        """Fill the Pinocchio data: M (crba), b (nonLinearEffects), Jacobians, placements, drifts."""
+        model, data = self.model, self.data
+        pin.computeAllTerms(model, data, q, v)
+        pin.forwardKinematics(model, data, q, v, self._zero)  # a = 0: classical accelerations are J̇ q̇
+        pin.updateFramePlacements(model, data)
+        pin.centerOfMass(model, data, q, v, self._zero)
+        return State(t, q, v, model, data)
+
+    def _update_contacts(self, t: float) -> None:
+        for schedule in self.stack.contacts:
+            on = schedule.active(t)
+            if on and schedule.frame not in self.active:
+                surface = self.surfaces[schedule.frame]
+                anchor = pin.SE3(self.data.oMf[surface.frame_id])
+                friction = self.robot.friction if self.options.friction else None
+                self.active[schedule.frame] = SoleContact(surface, anchor, friction, self.options.contact_kp)
+            elif not on:
+                self.active.pop(schedule.frame, None)
+
+    # ----- levels -----
+    def levels(self, state: State) -> tuple[list[Level], int, list[SoleContact], np.ndarray]:
+        model, data, opt = self.model, self.data, self.options
+        nv = model.nv
+        contacts = list(self.active.values())
+        nf = sum(c.n_forces for c in contacts)
+        n = nv + nf
+        JcT_G = np.zeros((nv, nf))
+        contact_A, contact_b, force_rows, force_lo, force_hi, caps, cap_hi = [], [], [], [], [], [], []
+        col = nv
+        for c in contacts:
+            Jc = c.jacobian(model, data)
+            J, rhs = c.acceleration_rows(model, data, state.v, Jc)
+            contact_A.append(J)
+            contact_b.append(rhs)
+            JcT_G[:, col - nv:col - nv + c.n_forces] = Jc.T @ c.generator(data)
+            share = self.stack.schedule(c.surface.frame).load_share(state.t, opt.transition, self.t_end)
+            bounded = np.flatnonzero(np.isfinite(c.lower)) if share > 0.0 else np.arange(c.n_forces)
+            force_rows.append(col + bounded)
+            force_lo.append(c.lower[bounded] if share > 0.0 else np.zeros(c.n_forces))
+            force_hi.append(np.full(bounded.size, np.inf) if share > 0.0 else np.zeros(c.n_forces))  # share 0: no load
+            if 0.0 < share < 1.0:
+                rows = np.zeros((len(c.vertices), n))
+                rows[:, col:col + c.n_forces] = c.normal_rows
+                caps.append(rows)
+                cap_hi.append(np.full(len(c.vertices), share * self.weight / len(c.vertices)))
+            col += c.n_forces
+        M, b = data.M, data.nle
+        dyn_A = np.hstack([M, -JcT_G])  # M q̈ − Σ Jᵀ G B ρ = Sᵀτ − b
+        levels = [Level.equality(dyn_A[:6], -b[:6], "dynamics")]
+        if contacts:
+            A = np.zeros((6 * len(contacts), n))
+            A[:, :nv] = np.vstack(contact_A)
+            levels.append(Level.equality(A, np.concatenate(contact_b), "contacts"))
+            idx = np.concatenate(force_rows)
+            A = np.zeros((idx.size, n))
+            A[np.arange(idx.size), idx] = 1.0
+            levels.append(Level(A, np.concatenate(force_lo), np.concatenate(force_hi), "contact forces"))
+        levels.append(self._limit_level(state, dyn_A, b, n))
+        if caps:
+            # per vertex f_z <= share · weight / np while a contact is made or broken
+            levels.append(Level(np.vstack(caps), np.full(sum(len(h) for h in cap_hi), -np.inf),
+                                np.concatenate(cap_hi), "weight transfer"))
+        for priority, tasks in self.stack.task_levels(state.t):
+            rows = [task.rows(state.t, state) for task in tasks]
+            A = np.zeros((sum(J.shape[0] for J, _ in rows), n))
+            A[:, :nv] = np.vstack([J for J, _ in rows])
+            levels.append(Level.equality(A, np.concatenate([r for _, r in rows]), "+".join(t.name for t in tasks)))
+        # Lowest level: where the tasks leave the motion free, the robot does not accelerate. Without it
+        # the least-norm tie-break would trade ‖f‖ for ‖q̈‖ and let a task-free robot sag.
+        rest = np.zeros((nv, n))
+        rest[:, :nv] = np.eye(nv)
+        levels.append(Level.equality(rest, np.zeros(nv), "rest"))
+        return levels, n, contacts, dyn_A
+
+    def _limit_level(self, state: State, dyn_A: np.ndarray, b: np.ndarray, n: int) -> Level:
+        opt, model, nv = self.options, self.model, self.model.nv
+        A, lo, hi = [], [], []
+        if opt.torque_limits and self._torque_rows.size:
+            rows = 6 + self._torque_rows
+            A.append(dyn_A[rows])
+            lo.append(-self._tau_max - b[rows])
+            hi.append(self._tau_max - b[rows])
+        if opt.joint_limits:
+            # One row per joint (two parallel rows would make a degenerate corner for the QP): the
+            # velocity bound and the position look-ahead, the position bound winning where they conflict.
+            q, v = state.q[7:], state.v[6:]
+            h, dt = opt.limit_horizon, opt.dt
+            pos_lo = 2.0 * (model.lowerPositionLimit[7:] - q - v * h) / h ** 2
+            pos_hi = 2.0 * (model.upperPositionLimit[7:] - q - v * h) / h ** 2
+            lower = np.maximum(pos_lo, (-model.velocityLimit[6:] - v) / dt)
+            upper = np.minimum(pos_hi, (model.velocityLimit[6:] - v) / dt)
+            clash = lower > upper
+            lower[clash], upper[clash] = pos_lo[clash], pos_hi[clash]
+            sel = np.zeros((nv - 6, n))
+            sel[np.arange(nv - 6), np.arange(6, nv)] = 1.0
+            A.append(sel)
+            lo.append(lower)
+            hi.append(upper)
+        if not A:
+            return Level(np.zeros((0, n)), np.zeros(0), np.zeros(0), "limits")
+        return Level(np.vstack(A), np.concatenate(lo), np.concatenate(hi), "limits")
+
+    # ----- the step -----
+    def step(self, t: float, q: np.ndarray, v: np.ndarray) -> StepResult:
+        state = self.update(t, q, v)
+        self._update_contacts(t)
+        levels, n, contacts, dyn_A = self.levels(state)
+        sol = self.solver.solve(levels, n)
+        nv = self.model.nv
+        x = sol.x
+        tau = dyn_A[6:] @ x + self.data.nle[6:]
+        forces, positions = {}, {}
+        col = nv
+        for c in contacts:
+            forces[c.surface.frame] = c.vertex_forces(x[col:col + c.n_forces])
+            positions[c.surface.frame] = c.vertex_positions(self.data)
+            col += c.n_forces
+        return StepResult(x[:nv].copy(), tau, forces, positions, sol)

@@ -1,0 +1,175 @@
+"""The 1 kHz loop: default stack from the reference, inverse dynamics step, integration, the Motion."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+from tqdm import tqdm
+
+from ..io import write_npz
+from ..robot.model import RobotModel
+from .inverse_dynamics import DynamicsOptions, InverseDynamics
+from .reference import ReferenceTrajectory
+from .stack import ContactSchedule, Stack, Window
+from .tasks import ComTask, OperationalTask, PostureTask
+
+POSTURE_PRIORITY = 100.0
+BALANCE_PRIORITY = 60.0
+SWING_FOOT_PRIORITY = 50.0
+
+
+MAX_SPEED = 50.0        # rad/s or m/s: beyond, the motion has diverged
+MIN_BASE_HEIGHT = 0.2   # m
+
+
+class DivergenceError(RuntimeError):
+    """The motion left the physically meaningful range (the stack could not keep the robot balanced)."""
+
+
+@dataclass
+class Motion:
+    """The dynamic result, in the arrays of motion.npz (see the README)."""
+
+    t: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    tau: np.ndarray
+    contact_frames: list[str]
+    contact_vertices: np.ndarray   # (C, np, 3) sole frame
+    f_vertices: np.ndarray         # (T, C, np, 3) world, floor on robot
+    contact_active: np.ndarray     # (T, C)
+    zmp: np.ndarray                # (T, 3); the COM's ground projection where no contact carries load
+    com: np.ndarray
+    joint_names: list[str]
+    hqp_failures: int = 0
+    step_times: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    def save(self, path) -> None:
+        write_npz(Path(path), t=self.t, q=self.q, v=self.v, a=self.a, tau=self.tau,
+                  contact_frames=np.array(self.contact_frames), contact_vertices=self.contact_vertices,
+                  f_vertices=self.f_vertices, contact_active=self.contact_active, zmp=self.zmp, com=self.com,
+                  joint_names=np.array(self.joint_names))
+
+    @classmethod
+    def load(cls, path) -> "Motion":
+        with np.load(path) as z:
+            return cls(z["t"], z["q"], z["v"], z["a"], z["tau"], [str(s) for s in z["contact_frames"]],
+                       z["contact_vertices"], z["f_vertices"], z["contact_active"], z["zmp"], z["com"],
+                       [str(s) for s in z["joint_names"]])
+
+
+def posture_target(reference: ReferenceTrajectory, v_indices: np.ndarray):
+    cols = np.asarray(v_indices) - 6
+    return lambda t: tuple(x[cols] for x in reference.joints(t))
+
+
+def default_stack(robot: RobotModel, reference: ReferenceTrajectory, posture_kp: float = 100.0,
+                  swing_kp: float = 400.0, balance_kp: float = 100.0, feedforward: bool = False) -> Stack:
+    """Posture on every joint group (one level), contacts from the retargeting's phases; above the
+    posture, a balance task (the centre of mass's x-y follows the reference's, so that the weight moves
+    onto a stance foot as the human's did) and, for each sole whose contact is off, an operational task
+    tracking its reference x_o(t). `balance_kp = 0` leaves the balance task out (the paper's stack)."""
+    ref = reference.reference
+    schedules = [ContactSchedule.from_phases(c.frame, reference.t, ref.contact[:, ref.contact_frames.index(c.frame)])
+                 for c in robot.contacts]
+    stack = Stack(schedules)
+    for group in robot.joint_groups:
+        idx = robot.group_v_indices(group)
+        stack.add(PostureTask(f"posture:{group}", idx, posture_target(reference, idx), posture_kp, feedforward),
+                  POSTURE_PRIORITY)
+    if balance_kp > 0:
+        stack.add(ComTask("balance:com_xy", [1, 1, 0], reference.com_state, balance_kp), BALANCE_PRIORITY)
+    for schedule in schedules:
+        add_swing_task(stack, robot, reference, schedule, swing_kp)
+    return stack
+
+
+def add_swing_task(stack: Stack, robot: RobotModel, reference: ReferenceTrajectory, schedule: ContactSchedule,
+                   kp: float = 400.0) -> None:
+    """Track the sole's reference trajectory (6D) while its contact is off."""
+    frame_id = robot.frame_id(schedule.frame)
+    off = _complement(schedule.windows, reference.duration)
+    if off:
+        task = OperationalTask(f"swing:{schedule.frame}", frame_id, [1] * 6,
+                               lambda t: reference.frame_state(frame_id, t), kp)
+        stack.tasks = [e for e in stack.tasks if e.task.name != task.name]
+        stack.add(task, SWING_FOOT_PRIORITY, off)
+
+
+def _complement(windows: list[Window], duration: float) -> list[Window]:
+    out, start = [], 0.0
+    for w in windows:
+        if w.start > start:
+            out.append(Window(start, np.nextafter(w.start, -np.inf)))
+        start = np.nextafter(w.end, np.inf)
+    if start < duration:
+        out.append(Window(start, np.inf))
+    return out
+
+
+def _soles_on_floor(robot: RobotModel, q: np.ndarray, frames: list[str]) -> np.ndarray:
+    """Lower or raise the whole robot so that the soles in contact at the start stand at z = 0 (the
+    retargeting's floor is a median over the stance phases, a few mm off at any one frame)."""
+    if not frames:
+        return q
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, q)
+    q = q.copy()
+    q[2] -= np.mean([data.oMf[robot.frame_id(f)].translation[2] for f in frames])
+    return q
+
+
+def run_inverse_dynamics(robot: RobotModel, reference: ReferenceTrajectory, stack: Stack,
+                         options: DynamicsOptions | None = None, duration: float | None = None,
+                         progress: bool | None = None) -> Motion:
+    """Integrate the stack at dt from the reference's first state (semi-implicit Euler on the manifold:
+    v ← v + q̈ dt, q ← integrate(q, v dt))."""
+    options = options or DynamicsOptions()
+    duration = reference.duration if duration is None else min(duration, reference.duration)
+    steps = int(round(duration / options.dt)) + 1
+    model = robot.model
+    frames = [c.frame for c in robot.contacts]
+    n_vert = {len(c.vertices) for c in robot.contacts}
+    if len(n_vert) != 1:
+        raise ValueError(f"robot {robot.name}: every sole needs the same number of vertices for motion.npz")
+    nvtx = n_vert.pop()
+    idyn = InverseDynamics(robot, stack, options, duration)
+    q, v = reference.initial_state()
+    q = _soles_on_floor(robot, q, [c.frame for c in stack.contacts if c.active(0.0)])
+    out = {k: np.zeros((steps, d)) for k, d in (("q", model.nq), ("v", model.nv), ("a", model.nv),
+                                                 ("tau", model.nv - 6), ("zmp", 3), ("com", 3))}
+    f_vertices = np.zeros((steps, len(frames), nvtx, 3))
+    active = np.zeros((steps, len(frames)), dtype=bool)
+    times = np.zeros(steps)
+    failures = 0
+    bar = tqdm(range(steps), desc="inverse dynamics", unit="step", disable=not progress if progress is not None else None)
+    for k in bar:
+        t = k * options.dt
+        start = time.perf_counter()
+        res = idyn.step(t, q, v)
+        times[k] = time.perf_counter() - start
+        failures += not res.solution.ok
+        out["q"][k], out["v"][k], out["a"][k], out["tau"][k] = q, v, res.a, res.tau
+        out["com"][k] = idyn.data.com[0]
+        normal, moment = 0.0, np.zeros(2)
+        for frame, f in res.forces.items():
+            j = frames.index(frame)
+            active[k, j] = True
+            f_vertices[k, j] = f
+            p = res.vertex_positions[frame]
+            normal += f[:, 2].sum()
+            moment += f[:, 2] @ p[:, :2]
+        out["zmp"][k, :2] = moment / normal if normal > 1e-6 else idyn.data.com[0][:2]
+        v = v + res.a * options.dt
+        q = pin.integrate(model, q, v * options.dt)
+        if not (np.all(np.isfinite(v)) and np.abs(v).max() < MAX_SPEED and q[2] > MIN_BASE_HEIGHT):
+            raise DivergenceError(f"the motion diverged at t = {t:.3f} s (base height {q[2]:.2f} m, largest "
+                                  f"speed {np.abs(v).max():.0f}): the stack could not keep the robot balanced")
+    return Motion(np.arange(steps) * options.dt, out["q"], out["v"], out["a"], out["tau"], frames,
+                  np.array([c.vertices for c in robot.contacts]), f_vertices, active, out["zmp"], out["com"],
+                  robot.actuated_joint_names, failures, times)

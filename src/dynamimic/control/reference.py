@@ -1,0 +1,94 @@
+"""The retargeted reference q*(t) made smooth for the 1 kHz loop (paper §IV-A, eq. 17).
+
+The actuated joints are interpolated by C² cubic splines through the reference samples, which gives
+q*, q̇* and q̈* at any time. Operational trajectories x_o(t) (eq. 18-19) come from forward kinematics of
+the reference samples, splined the same way: position in the world and roll-pitch-yaw (unwrapped).
+"""
+
+from __future__ import annotations
+
+
+import numpy as np
+import pinocchio as pin
+from scipy.interpolate import CubicSpline
+
+from ..retarget.solver import ReferenceMotion
+from ..robot.model import RobotModel
+
+
+class ReferenceTrajectory:
+    def __init__(self, reference: ReferenceMotion, robot: RobotModel):
+        if reference.q.shape[1] != robot.nq:
+            raise ValueError(f"reference has {reference.q.shape[1]} coordinates, robot {robot.name} has {robot.nq}")
+        self.robot = robot
+        self.reference = reference
+        self.t = reference.t - reference.t[0]
+        self.duration = float(self.t[-1])
+        self._joints = CubicSpline(self.t, reference.q[:, 7:], axis=0)
+        self._dq = self._joints.derivative(1)
+        self._ddq = self._joints.derivative(2)
+        self._frames: dict[int, CubicSpline] = {}
+        self._extra: dict[str, CubicSpline] = {}
+        self._last: tuple[float, tuple] | None = None  # every posture group asks for the same t
+
+    def _clip(self, t: float) -> float:
+        return min(max(t, 0.0), self.duration)
+
+    def joints(self, t: float):
+        """(q*, q̇*, q̈*) of the actuated joints at time t (held constant outside the clip)."""
+        t = self._clip(t)
+        if self._last is None or self._last[0] != t:
+            self._last = (t, (self._joints(t), self._dq(t), self._ddq(t)))
+        return self._last[1]
+
+    def configuration(self, t: float) -> np.ndarray:
+        """The full reference configuration at t: free flyer from the nearest earlier sample, joints splined."""
+        k = int(np.searchsorted(self.t, self._clip(t), side="right")) - 1
+        q = self.reference.q[max(k, 0)].copy()
+        q[7:] = self._joints(self._clip(t))
+        return q
+
+    def initial_state(self):
+        """(q, v) at t = 0: the first sample, the free flyer's velocity from the first two samples."""
+        q0 = self.reference.q[0].copy()
+        v0 = np.zeros(self.robot.nv)
+        v0[:6] = pin.difference(self.robot.model, self.reference.q[0], self.reference.q[1])[:6] / (self.t[1] - self.t[0])
+        v0[6:] = self._dq(0.0)
+        return q0, v0
+
+    def frame(self, frame_id: int) -> CubicSpline:
+        """x_o(t) of one frame: a spline of (x, y, z, roll, pitch, yaw) over the reference samples."""
+        if frame_id not in self._frames:
+            self._frames[frame_id] = CubicSpline(self.t, _frame_poses(self.robot, self.reference.q, frame_id), axis=0)
+        return self._frames[frame_id]
+
+    def com_state(self, t: float):
+        """(c, ċ, c̈) of the reference's centre of mass at t (splined over the samples)."""
+        if "com" not in self._extra:
+            self._extra["com"] = CubicSpline(self.t, _com_positions(self.robot, self.reference.q), axis=0)
+        s = self._extra["com"]
+        t = self._clip(t)
+        return s(t), s(t, 1), s(t, 2)
+
+    def frame_state(self, frame_id: int, t: float):
+        """(x_o, ẋ_o, ẍ_o) at t, 6-vectors (position, roll-pitch-yaw)."""
+        s = self.frame(frame_id)
+        t = self._clip(t)
+        return s(t), s(t, 1), s(t, 2)
+
+
+def _com_positions(robot: RobotModel, qs: np.ndarray) -> np.ndarray:
+    data = robot.model.createData()
+    return np.array([pin.centerOfMass(robot.model, data, q) for q in qs])
+
+
+def _frame_poses(robot: RobotModel, qs: np.ndarray, frame_id: int) -> np.ndarray:
+    data = robot.model.createData()
+    out = np.empty((len(qs), 6))
+    for k, q in enumerate(qs):
+        pin.framesForwardKinematics(robot.model, data, q)
+        M = data.oMf[frame_id]
+        out[k, :3] = M.translation
+        out[k, 3:] = pin.rpy.matrixToRpy(M.rotation)
+    out[:, 3:] = np.unwrap(out[:, 3:], axis=0)
+    return out

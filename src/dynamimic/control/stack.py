@@ -1,0 +1,118 @@
+"""The stack of tasks and its timeline: which tasks and contacts are active when, at which priority.
+
+Priorities are numbers, lower first; tasks with equal priority share one level. The fixed levels above
+every task are, in order: dynamics (1) ≺ contacts (2) ≺ contact forces (4, friction) ≺ limits (torque,
+joint position and velocity) ≺ weight transfer (the ramp of a contact that is made or broken).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Window:
+    start: float
+    end: float
+
+    def contains(self, t: float) -> bool:
+        return self.start <= t <= self.end
+
+
+ALWAYS = (Window(-np.inf, np.inf),)
+
+
+@dataclass
+class TaskEntry:
+    """A task, its priority and the time windows where it is in the stack."""
+
+    task: object
+    priority: float
+    windows: tuple[Window, ...] = ALWAYS
+
+    def active(self, t: float) -> bool:
+        return any(w.contains(t) for w in self.windows)
+
+
+@dataclass
+class ContactSchedule:
+    """When one sole is on the floor: disjoint windows, sorted."""
+
+    frame: str
+    windows: list[Window]
+
+    def active(self, t: float) -> bool:
+        return any(w.contains(t) for w in self.windows)
+
+    def load_share(self, t: float, transition: float, t_end: float) -> float:
+        """Share in [0, 1] of the full load the sole may carry at t: 0 → 1 over `transition` after
+        landing and 1 → 0 before lifting (smoothstep), so that a switch moves the weight, not a jump
+        in the torques. A window that starts at 0 or ends with the clip has no ramp on that side."""
+        for w in self.windows:
+            if w.contains(t):
+                span = min(transition, 0.5 * (w.end - w.start))
+                if span <= 0.0:
+                    return 1.0
+                after = np.inf if w.start <= 0.0 else (t - w.start) / span
+                before = np.inf if w.end >= t_end else (w.end - t) / span
+                s = float(np.clip(min(after, before), 0.0, 1.0))
+                return s * s * (3.0 - 2.0 * s)
+        return 0.0
+
+    def without(self, cut: Window) -> "ContactSchedule":
+        """The schedule with the contact removed during `cut` (e.g. a foot slide, §IV-C)."""
+        out = []
+        for w in self.windows:
+            if w.end < cut.start or w.start > cut.end:
+                out.append(w)
+                continue
+            if w.start < cut.start:
+                out.append(Window(w.start, cut.start))
+            if w.end > cut.end:
+                out.append(Window(cut.end, w.end))
+        return ContactSchedule(self.frame, out)
+
+    @classmethod
+    def from_phases(cls, frame: str, t: np.ndarray, flags: np.ndarray) -> "ContactSchedule":
+        """Windows from per-sample contact flags (the retargeting's phases)."""
+        windows, start = [], None
+        for k, on in enumerate(flags):
+            if on and start is None:
+                start = t[k]
+            if not on and start is not None:
+                windows.append(Window(start, t[k - 1]))
+                start = None
+        if start is not None:
+            windows.append(Window(start, t[-1]))
+        return cls(frame, windows)
+
+
+@dataclass
+class Stack:
+    contacts: list[ContactSchedule]
+    tasks: list[TaskEntry] = field(default_factory=list)
+
+    def add(self, task, priority: float, windows=ALWAYS) -> None:
+        self.tasks.append(TaskEntry(task, priority, tuple(windows)))
+
+    def task_levels(self, t: float) -> list[tuple[float, list]]:
+        """The active tasks grouped into levels by priority, highest priority first."""
+        active = sorted((e for e in self.tasks if e.active(t)), key=lambda e: e.priority)
+        levels: list[tuple[float, list]] = []
+        for e in active:
+            if levels and levels[-1][0] == e.priority:
+                levels[-1][1].append(e.task)
+            else:
+                levels.append((e.priority, [e.task]))
+        return levels
+
+    def schedule(self, frame: str) -> ContactSchedule:
+        for c in self.contacts:
+            if c.frame == frame:
+                return c
+        raise KeyError(f"no contact schedule for {frame!r}")
+
+    def replace_schedule(self, schedule: ContactSchedule) -> None:
+        self.contacts = [schedule if c.frame == schedule.frame else c for c in self.contacts]

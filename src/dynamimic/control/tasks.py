@@ -1,0 +1,188 @@
+"""Tasks of the stack (paper §IV): each one turns the current state into rows J q̈ = r̈.
+
+Every task has `rows(t, state) -> (J, rhs)`, J of shape (m, nv) acting on q̈, and a PD law
+ë* = ẍ* + λv (ẋ* − ẋ) + λp (x* − x) with λv = 2√λp (critically damped, §III-B). Tasks know nothing of
+contacts, levels or solvers: the stack ranks them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+import pinocchio as pin
+
+LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+# A trajectory: t -> (value, first derivative, second derivative), arrays of the task's size.
+Trajectory = Callable[[float], tuple]
+
+
+@dataclass
+class State:
+    """The robot state at one step, with the Pinocchio data already filled by `RobotDynamics.update`."""
+
+    t: float
+    q: np.ndarray
+    v: np.ndarray
+    model: pin.Model
+    data: pin.Data
+
+
+def derivative_gain(kp: float) -> float:
+    return 2.0 * np.sqrt(kp)
+
+
+class PostureTask:
+    """Posture task, eq. (16)-(17): joints j..k follow q*(t).
+
+    q̈_jk = λp (q*_jk − q_jk) + λv (q̇*_jk − q̇_jk) [+ q̈*_jk with feed-forward]. J_jk selects the joints'
+    columns of v. Units: rad, rad/s, rad/s²; λp in 1/s².
+    """
+
+    def __init__(self, name: str, v_indices, target: Trajectory, kp: float, feedforward: bool = False):
+        self.name = name
+        self.v_indices = np.asarray(v_indices, dtype=int)
+        self.q_indices = self.v_indices + 1  # 1-dof joints after the free flyer: q index = v index + 1
+        self.target = target
+        self.kp, self.kd = kp, derivative_gain(kp)
+        self.feedforward = feedforward
+        self._J: np.ndarray | None = None
+
+    def __repr__(self):
+        return f"PostureTask({self.name!r}, {len(self.v_indices)} joints, kp={self.kp:g}, feedforward={self.feedforward})"
+
+    def rows(self, t: float, state: State):
+        q_ref, v_ref, a_ref = self.target(t)
+        rhs = self.kp * (q_ref - state.q[self.q_indices]) + self.kd * (v_ref - state.v[self.v_indices])
+        if self.feedforward:
+            rhs = rhs + a_ref
+        if self._J is None or self._J.shape[1] != state.model.nv:
+            self._J = np.zeros((len(self.v_indices), state.model.nv))
+            self._J[np.arange(len(self.v_indices)), self.v_indices] = 1.0
+        return self._J, rhs
+
+
+class OperationalTask:
+    """Operational task, eq. (18)-(19): a frame's position (world) and roll-pitch-yaw, selected by Sx.
+
+    Position rows: J_lin q̈ = p̈* + λv (ṗ* − ṗ) + λp (p* − p) − J̇_lin q̇ (classical acceleration drift).
+    Orientation rows use the roll-pitch-yaw rates φ̇ = E(φ)⁻¹ ω (E from Pinocchio): φ̈ = E⁻¹ (ω̇ − Ė φ̇),
+    so the rows are E⁻¹ J_ang q̈ = φ̈_des − E⁻¹ (J̇_ang q̇ − Ė φ̇); singular at pitch ±90°.
+    `target(t)` gives (x*, ẋ*, ẍ*) as 6-vectors (x, y, z, roll, pitch, yaw); only the selected entries
+    are used.
+    """
+
+    def __init__(self, name: str, frame_id: int, mask, target: Trajectory, kp: float):
+        self.name = name
+        self.frame_id = frame_id
+        self.mask = np.asarray(mask, dtype=bool)
+        if self.mask.shape != (6,) or not self.mask.any():
+            raise ValueError(f"task {name!r}: the selection Sx needs 6 entries, at least one selected")
+        self.target = target
+        self.kp, self.kd = kp, derivative_gain(kp)
+
+    def __repr__(self):
+        return f"OperationalTask({self.name!r}, frame {self.frame_id}, Sx={self.mask.astype(int).tolist()}, kp={self.kp:g})"
+
+    def rows(self, t: float, state: State):
+        model, data = state.model, state.data
+        x_ref, xd_ref, xdd_ref = (np.asarray(a, dtype=float) for a in self.target(t))
+        M = data.oMf[self.frame_id]
+        J = pin.getFrameJacobian(model, data, self.frame_id, LWA)
+        vel = J @ state.v
+        drift = pin.getFrameClassicalAcceleration(model, data, self.frame_id, LWA).vector
+        A = np.empty((6, model.nv))
+        rhs = np.empty(6)
+        A[:3] = J[:3]
+        rhs[:3] = xdd_ref[:3] + self.kd * (xd_ref[:3] - vel[:3]) + self.kp * (x_ref[:3] - M.translation) - drift[:3]
+        if self.mask[3:].any():
+            rpy = pin.rpy.matrixToRpy(M.rotation)
+            E_inv = pin.rpy.computeRpyJacobianInverse(rpy, LWA)
+            rpy_rate = E_inv @ vel[3:]
+            E_dot = pin.rpy.computeRpyJacobianTimeDerivative(rpy, rpy_rate, LWA)
+            error = _wrap(x_ref[3:] - rpy)
+            acc = xdd_ref[3:] + self.kd * (xd_ref[3:] - rpy_rate) + self.kp * error
+            A[3:] = E_inv @ J[3:]
+            rhs[3:] = acc - E_inv @ (drift[3:] - E_dot @ rpy_rate)
+        return A[self.mask], rhs[self.mask]
+
+
+class ComTask:
+    """Centre-of-mass task: J_com q̈ = c̈* + λv (ċ* − ċ) + λp (c* − c) − drift, on the selected axes."""
+
+    def __init__(self, name: str, mask, target: Trajectory, kp: float):
+        self.name = name
+        self.mask = np.asarray(mask, dtype=bool)
+        self.target = target
+        self.kp, self.kd = kp, derivative_gain(kp)
+
+    def __repr__(self):
+        return f"ComTask({self.name!r}, axes={self.mask.astype(int).tolist()}, kp={self.kp:g})"
+
+    def rows(self, t: float, state: State):
+        c_ref, cd_ref, cdd_ref = (np.asarray(a, dtype=float) for a in self.target(t))
+        data = state.data
+        rhs = cdd_ref + self.kd * (cd_ref - data.vcom[0]) + self.kp * (c_ref - data.com[0]) - data.acom[0]
+        return data.Jcom[self.mask], rhs[self.mask]
+
+
+def _wrap(angle: np.ndarray) -> np.ndarray:
+    return (angle + np.pi) % (2.0 * np.pi) - np.pi
+
+
+# ----- trajectories for targets and edits (x_n(t) = x_o(t) + x_m(t), §IV-B) -----
+
+def constant(value) -> Trajectory:
+    value = np.asarray(value, dtype=float)
+    zero = np.zeros_like(value)
+    return lambda t: (value, zero, zero)
+
+
+def sinusoid(amplitude, frequency_hz: float, phase_rad: float = 0.0, t0: float = 0.0) -> Trajectory:
+    """amplitude · sin(2π f (t − t0) + phase), per component."""
+    amplitude = np.asarray(amplitude, dtype=float)
+    w = 2.0 * np.pi * frequency_hz
+
+    def trajectory(t):
+        s = w * (t - t0) + phase_rad
+        return amplitude * np.sin(s), amplitude * w * np.cos(s), -amplitude * w * w * np.sin(s)
+
+    return trajectory
+
+
+def keyframes(times, values) -> Trajectory:
+    """Minimum-jerk segments between keyframes: the value passes each keyframe at rest (zero velocity
+    and acceleration), so an edit switched on or off never makes the reference acceleration jump;
+    held before the first and after the last keyframe."""
+    times = np.asarray(times, dtype=float)
+    values = np.asarray(values, dtype=float)
+    if times.ndim != 1 or len(times) < 1 or len(values) != len(times) or np.any(np.diff(times) <= 0):
+        raise ValueError("keyframes need increasing times and one value per time")
+    zero = np.zeros_like(values[0])
+
+    def trajectory(t):
+        if t <= times[0]:
+            return values[0], zero, zero
+        if t >= times[-1]:
+            return values[-1], zero, zero
+        k = int(np.searchsorted(times, t, side="right")) - 1
+        span = times[k + 1] - times[k]
+        s = (t - times[k]) / span
+        delta = values[k + 1] - values[k]
+        blend = s ** 3 * (10 - 15 * s + 6 * s * s)
+        rate = 30 * s * s * (1 - s) ** 2 / span
+        curve = 60 * s * (1 - s) * (1 - 2 * s) / span ** 2
+        return values[k] + delta * blend, delta * rate, delta * curve
+
+    return trajectory
+
+
+def add(*trajectories: Trajectory) -> Trajectory:
+    """The sum of trajectories (e.g. x_o(t) + x_m(t))."""
+    def trajectory(t):
+        parts = [tr(t) for tr in trajectories]
+        return tuple(sum(p[i] for p in parts) for i in range(3))
+
+    return trajectory

@@ -1,0 +1,54 @@
+"""Screening of inequality rows: solve with the rows likely to be active, verify the rest.
+
+In a control loop most inequality rows (unilaterality, friction, torque and joint limits) are far from
+their bounds. `WorkingSetSolver` solves the hierarchy with only the inequality rows that were active at
+the previous solve, then checks every dropped row at the solution and re-solves with the violated ones
+added, until none is violated. The answer is the full hierarchy's: if x is lexicographically optimal
+for a hierarchy with fewer rows and satisfies the dropped ones, it is optimal for the full one (each
+level's optimal set over the larger feasible set contains x, and the dropped rows add no slack at x).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .cascade import solve
+from .levels import FEASIBILITY_TOL, Level, Solution, make_solution
+
+_ACTIVE_TOL = 1e-7  # relative: a row within this of a bound counts as active for the next solve
+
+
+class WorkingSetSolver:
+    """Keeps, per level name and size, the inequality rows to include in the next solve."""
+
+    def __init__(self, max_rounds: int = 8):
+        self.max_rounds = max_rounds
+        self._keep: dict[tuple[str, int], np.ndarray] = {}
+
+    def solve(self, levels: list[Level], n: int) -> Solution:
+        keeps = [self._keep.get((lvl.name, lvl.rows), lvl.is_equality).copy() | lvl.is_equality for lvl in levels]
+        rounds = 0
+        while True:
+            rounds += 1
+            sub = [lvl if k.all() else lvl.subset(k) for lvl, k in zip(levels, keeps)]
+            sol = solve(sub, n)
+            if not sol.ok:
+                return make_solution(levels, sol.x, sol.status, sol.failed_level, sol.message, sol.info)
+            added = False
+            for lvl, keep in zip(levels, keeps):
+                Ax = lvl.A @ sol.x
+                violated = ~keep & ((Ax < lvl.lb - FEASIBILITY_TOL * (1 + np.abs(Ax)))
+                                    | (Ax > lvl.ub + FEASIBILITY_TOL * (1 + np.abs(Ax))))
+                if violated.any():
+                    keep |= violated
+                    added = True
+            if not added:
+                break
+            if rounds >= self.max_rounds:  # give up screening: every row
+                keeps = [np.ones(lvl.rows, dtype=bool) for lvl in levels]
+        for lvl in levels:
+            Ax = lvl.A @ sol.x
+            tol = _ACTIVE_TOL * (1 + np.abs(Ax))
+            self._keep[(lvl.name, lvl.rows)] = (Ax <= lvl.lb + tol) | (Ax >= lvl.ub - tol)
+        info = dict(sol.info, screening_rounds=rounds)
+        return make_solution(levels, sol.x, info=info)

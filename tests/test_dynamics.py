@@ -1,0 +1,181 @@
+"""Inverse dynamics (paper §II-IV): physics recomputed from motion.npz, and the behaviours of the stack."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from dynamimic.control import (DynamicsOptions, OperationalTask, PostureTask, ReferenceTrajectory, Stack,
+                               Window, default_stack, run_inverse_dynamics)
+from dynamimic.control.loop import POSTURE_PRIORITY, Motion, posture_target
+from dynamimic.control.stack import ContactSchedule
+from dynamimic.control.tasks import add, constant, keyframes
+from dynamimic.retarget.solver import ReferenceMotion
+
+LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+def standing_reference(robot, duration=2.0, changes=None, fs=100.0) -> ReferenceMotion:
+    """half_sitting (soles on z = 0) held for `duration`; `changes` {joint: value} reached by a smooth
+    ramp from 0.2 to 1.0 s."""
+    q = robot.q_reference.copy()
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, q)
+    q[2] -= data.oMf[robot.contacts[0].frame_id].translation[2]
+    t = np.arange(0.0, duration + 1e-9, 1.0 / fs)
+    qs = np.tile(q, (len(t), 1))
+    for joint, value in (changes or {}).items():
+        i = robot.joint_q_index(joint)
+        s = np.clip((t - 0.2) / 0.8, 0.0, 1.0)
+        qs[:, i] = q[i] + (value - q[i]) * s * s * (3.0 - 2.0 * s)
+    contact = np.ones((len(t), len(robot.contacts)), dtype=bool)
+    return ReferenceMotion(t, qs, fs, robot.actuated_joint_names, contact, [c.frame for c in robot.contacts])
+
+
+def frame_placement(robot, q, frame):
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, q)
+    return data.oMf[robot.frame_id(frame)]
+
+
+def independent_residual(motion: Motion, robot, k: int) -> float:
+    """rnea(q, v, a) − Sᵀτ − Σ J_vᵀ f_v at step k, with one point Jacobian per vertex (not the
+    controller's sole-wrench formulation, not the metrics' external-force rnea)."""
+    model = robot.model
+    data = model.createData()
+    q, v, a = motion.q[k], motion.v[k], motion.a[k]
+    pin.computeJointJacobians(model, data, q)
+    pin.updateFramePlacements(model, data)
+    generalized = np.r_[np.zeros(6), motion.tau[k]]
+    for j, frame in enumerate(motion.contact_frames):
+        if not motion.contact_active[k, j]:
+            continue
+        fid = robot.frame_id(frame)
+        J = pin.getFrameJacobian(model, data, fid, LWA)
+        R = data.oMf[fid].rotation
+        for p, f in zip(motion.contact_vertices[j], motion.f_vertices[k, j]):
+            r = R @ p
+            Jv = J[:3] - np.cross(r, J[3:].T).T  # linear velocity of the vertex: v + ω × r
+            generalized += Jv.T @ f
+    return float(np.abs(pin.rnea(model, data, q, v, a) - generalized).max())
+
+
+def balance_over_right_foot(stack, reference, robot, times):
+    """Replace the balance task's target: the COM moves over the right sole and back (keyframes)."""
+    c0 = reference.com_state(0.0)[0]
+    right = frame_placement(robot, reference.reference.q[0], "right_sole_link").translation
+    over = np.r_[right[:2] + [0.02, 0.0], c0[2]]
+    path = keyframes(times, [c0, over, over, c0][:len(times)])
+    for entry in stack.tasks:
+        if entry.task.name.startswith("balance"):
+            entry.task.target = path
+
+
+def check_physics(motion: Motion, robot, stride: int = 25) -> None:
+    steps = range(0, len(motion.t), stride)
+    assert max(independent_residual(motion, robot, k) for k in steps) < 1e-6
+    active = motion.contact_active
+    fz = motion.f_vertices[..., 2]
+    assert fz[active].min() >= -1e-6
+    tangential = np.abs(motion.f_vertices[..., :2])
+    assert np.all(tangential[active] <= robot.friction * fz[active][:, :, None] + 1e-6)
+    assert np.all(motion.f_vertices[~active] == 0.0)
+
+
+# ----- behaviours on a standing robot -----
+
+def test_standing_without_tasks_moves_nothing(talos):
+    reference = ReferenceTrajectory(standing_reference(talos, 1.0), talos)
+    stack = Stack([ContactSchedule(c.frame, [Window(0.0, 1.0)]) for c in talos.contacts])
+    motion = run_inverse_dynamics(talos, reference, stack)
+    assert np.abs(motion.q - motion.q[0]).max() < 1e-9
+    assert np.abs(motion.v).max() < 1e-9
+    assert motion.hqp_failures == 0
+    # the robot's weight is carried, evenly enough that every vertex pushes
+    assert motion.f_vertices[-1, ..., 2].sum() == pytest.approx(pin.computeTotalMass(talos.model) * 9.81, rel=1e-6)
+    check_physics(motion, talos)
+
+
+def test_posture_task_reaches_a_feasible_target(talos):
+    target = {"arm_left_1_joint": 0.4, "arm_right_4_joint": -1.2, "torso_1_joint": 0.3, "head_2_joint": 0.2}
+    reference = ReferenceTrajectory(standing_reference(talos, 2.5, target), talos)
+    motion = run_inverse_dynamics(talos, reference, default_stack(talos, reference))
+    for joint, value in target.items():
+        assert motion.q[-1, talos.joint_q_index(joint)] == pytest.approx(value, abs=2e-3), joint
+    sole = frame_placement(talos, motion.q[-1], "left_sole_link")
+    assert abs(sole.translation[2]) < 1e-3
+    check_physics(motion, talos)
+
+
+def test_hand_task_moves_the_arm_not_the_legs(talos):
+    """A hand task ranked between the leg posture (above) and the arm posture (below)."""
+    reference = ReferenceTrajectory(standing_reference(talos, 2.0), talos)
+    stack = Stack([ContactSchedule(c.frame, [Window(0.0, 2.0)]) for c in talos.contacts])
+    legs = np.r_[talos.group_v_indices("left_leg"), talos.group_v_indices("right_leg")]
+    stack.add(PostureTask("posture:legs", legs, posture_target(reference, legs), 100.0), 10)
+    hand = talos.frame_id("arm_right_7_link")
+    start = frame_placement(talos, reference.reference.q[0], "arm_right_7_link").translation
+    raise_by = np.r_[0.0, 0.0, 0.10, 0.0, 0.0, 0.0]
+    target = add(lambda t: reference.frame_state(hand, t), keyframes([0.2, 1.0], [np.zeros(6), raise_by]))
+    stack.add(OperationalTask("right hand z", hand, [0, 0, 1, 0, 0, 0], target, 100.0), 20)
+    rest = np.setdiff1d(np.arange(6, talos.nv), legs)
+    stack.add(PostureTask("posture:upper body", rest, posture_target(reference, rest), 100.0), POSTURE_PRIORITY)
+    motion = run_inverse_dynamics(talos, reference, stack)
+    end = frame_placement(talos, motion.q[-1], "arm_right_7_link").translation
+    assert end[2] - start[2] == pytest.approx(0.10, abs=5e-3)
+    q_ref = reference.reference.q[0]
+    assert np.abs(motion.q[:, legs + 1] - q_ref[legs + 1]).max() < 1e-4  # legs ranked above: untouched
+    arm = talos.group_v_indices("right_arm")
+    assert np.abs(motion.q[-1, arm + 1] - q_ref[arm + 1]).max() > 0.05   # arm posture ranked below: yields
+    check_physics(motion, talos)
+
+
+def test_foot_slide_moves_the_foot_in_the_floor_plane_only(talos):
+    """§IV-C: the left contact is removed and a task holds the sole's height, roll and pitch while a
+    lower task pushes it 5 cm forward; the weight has moved to the right foot first."""
+    reference = ReferenceTrajectory(standing_reference(talos, 3.0), talos)
+    stack = default_stack(talos, reference)
+    slide = Window(1.2, 3.0)
+    stack.replace_schedule(stack.schedule("left_sole_link").without(slide))
+    stack.tasks = [e for e in stack.tasks if not e.task.name.startswith("swing:")]
+    sole = talos.frame_id("left_sole_link")
+    stack.add(OperationalTask("slide:left", sole, [0, 0, 1, 1, 1, 0], constant(np.zeros(6)), 400.0), 20, [slide])
+    start = frame_placement(talos, reference.reference.q[0], "left_sole_link").translation
+    push = add(lambda t: reference.frame_state(sole, t),
+               keyframes([1.4, 2.6], [np.zeros(6), np.r_[0.05, 0.0, 0.0, 0.0, 0.0, 0.0]]))
+    stack.add(OperationalTask("push:left", sole, [1, 1, 0, 0, 0, 1], push, 100.0), 30, [slide])
+    balance_over_right_foot(stack, reference, talos, [0.0, 1.0, 3.0])
+    motion = run_inverse_dynamics(talos, reference, stack)
+    path = [frame_placement(talos, q, "left_sole_link") for q in motion.q[::20]]
+    z = np.array([M.translation[2] for M in path])
+    tilt = np.array([pin.rpy.matrixToRpy(M.rotation)[:2] for M in path])
+    assert np.abs(z).max() < 1e-3
+    assert np.abs(tilt).max() < 2e-3 and np.abs(tilt[-1]).max() < 1e-4  # from half_sitting's 1.7 mrad to flat
+    assert path[-1].translation[0] - start[0] == pytest.approx(0.05, abs=5e-3)
+    assert motion.hqp_failures == 0
+    check_physics(motion, talos)
+
+
+def test_contact_switch_keeps_the_robot_up(talos):
+    """The weight moves onto the right foot, the left foot lifts 5 cm at 1.2 s and lands at 2.2 s: the
+    load moves over the transitions, the torques change smoothly, the robot stays up and the landed
+    sole stays still."""
+    reference = ReferenceTrajectory(standing_reference(talos, 3.6), talos)
+    stack = default_stack(talos, reference)
+    stack.replace_schedule(stack.schedule("left_sole_link").without(Window(1.2, 2.2)))
+    stack.tasks = [e for e in stack.tasks if not e.task.name.startswith("swing:")]
+    sole = talos.frame_id("left_sole_link")
+    up = np.r_[0.0, 0.0, 0.05, 0.0, 0.0, 0.0]
+    lift = add(lambda t: reference.frame_state(sole, t), keyframes([1.3, 1.6, 1.8, 2.15], [0 * up, up, up, 0 * up]))
+    stack.add(OperationalTask("swing:left", sole, [1] * 6, lift, 400.0), 20, [Window(1.2, 2.2)])
+    balance_over_right_foot(stack, reference, talos, [0.0, 1.0, 2.3, 3.3])
+    motion = run_inverse_dynamics(talos, reference, stack)
+    assert motion.hqp_failures == 0
+    assert not motion.contact_active[1700, 0] and motion.contact_active[1700, 1]
+    heights = [frame_placement(talos, q, "left_sole_link").translation[2] for q in motion.q[[1700, -1]]]
+    assert heights[0] == pytest.approx(lift(1.7)[0][2], abs=2e-3) and heights[0] > 0.045
+    assert abs(heights[1]) < 1e-3
+    assert motion.q[:, 2].min() > reference.reference.q[0, 2] - 0.03
+    assert np.abs(np.diff(motion.tau, axis=0)).max() < 20.0  # N·m per ms, no jump at the switches
+    check_physics(motion, talos)
