@@ -179,3 +179,33 @@ def test_contact_switch_keeps_the_robot_up(talos):
     assert motion.q[:, 2].min() > reference.reference.q[0, 2] - 0.03
     assert np.abs(np.diff(motion.tau, axis=0)).max() < 20.0  # N·m per ms, no jump at the switches
     check_physics(motion, talos)
+
+
+# ----- the command on the demo dance -----
+
+def test_run_writes_a_consistent_motion_and_its_metrics(tmp_path, demo_bvh, talos):
+    import json
+
+    from dynamimic.cli import main
+
+    out = tmp_path / "run"
+    assert main(["run", "--mocap", str(demo_bvh), "-o", str(out), "--duration", "1.5"]) == 0
+    motion = Motion.load(out / "motion.npz")
+    T = len(motion.t)
+    assert T == 1501 and motion.q.shape == (T, talos.nq) and motion.tau.shape == (T, talos.nv - 6)
+    assert motion.f_vertices.shape == (T, 2, 4, 3) and motion.contact_active.all()
+    assert np.allclose(np.linalg.norm(motion.q[:, 3:7], axis=1), 1.0)
+    check_physics(motion, talos, stride=10)
+    # the ZMP lies in the support polygon, and the soles stay put
+    from dynamimic.analysis.metrics import support_margin, vertex_positions
+    points = vertex_positions(motion, talos)
+    margins = [support_margin(motion.zmp[k, :2], points[k].reshape(-1, 3)[:, :2]) for k in range(0, T, 10)]
+    assert min(margins) >= -1e-6
+    assert np.abs(points - points[0]).max() < 1e-3
+    metrics = json.loads((out / "metrics.json").read_text())["dynamics"]
+    for key in ("steps", "dt", "step_time_us_median", "realtime_factor", "max_dynamics_residual", "min_normal_force",
+                "max_contact_drift_m", "min_zmp_margin_m", "posture_rms_rad", "hqp_failures"):
+        assert key in metrics, key
+    assert metrics["steps"] == T and metrics["hqp_failures"] == 0
+    assert metrics["max_dynamics_residual"] < 1e-6 and metrics["max_contact_drift_m"] < 1e-3
+    assert 0.0 < metrics["posture_rms_rad"] < 0.1

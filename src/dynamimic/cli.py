@@ -134,11 +134,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    from .control.loop import DivergenceError
+
     try:
         args.func(args)
     except InputError as e:
         print(f"dynamimic: error: {e}", file=sys.stderr)
         return 2
+    except DivergenceError as e:
+        print(f"dynamimic: error: {e}; no motion.npz written", file=sys.stderr)
+        return 3
     return 0
 
 

@@ -124,6 +124,19 @@ def _soles_on_floor(robot: RobotModel, q: np.ndarray, frames: list[str]) -> np.n
     return q
 
 
+def _still_soles(robot: RobotModel, q: np.ndarray, v: np.ndarray, frames: list[str]) -> np.ndarray:
+    """The velocity closest to v with the soles in contact at rest: the retargeted feet are never quite
+    still, and a contact that starts moving would need an impulse to stop."""
+    if not frames:
+        return v
+    model, data = robot.model, robot.model.createData()
+    pin.computeJointJacobians(model, data, q)
+    pin.updateFramePlacements(model, data)
+    J = np.vstack([pin.getFrameJacobian(model, data, robot.frame_id(f), pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+                   for f in frames])
+    return v - np.linalg.pinv(J) @ (J @ v)
+
+
 def run_inverse_dynamics(robot: RobotModel, reference: ReferenceTrajectory, stack: Stack,
                          options: DynamicsOptions | None = None, duration: float | None = None,
                          progress: bool | None = None) -> Motion:
@@ -140,7 +153,9 @@ def run_inverse_dynamics(robot: RobotModel, reference: ReferenceTrajectory, stac
     nvtx = n_vert.pop()
     idyn = InverseDynamics(robot, stack, options, duration)
     q, v = reference.initial_state()
-    q = _soles_on_floor(robot, q, [c.frame for c in stack.contacts if c.active(0.0)])
+    standing = [c.frame for c in stack.contacts if c.active(0.0)]
+    q = _soles_on_floor(robot, q, standing)
+    v = _still_soles(robot, q, v, standing)
     out = {k: np.zeros((steps, d)) for k, d in (("q", model.nq), ("v", model.nv), ("a", model.nv),
                                                  ("tau", model.nv - 6), ("zmp", 3), ("com", 3))}
     f_vertices = np.zeros((steps, len(frames), nvtx, 3))

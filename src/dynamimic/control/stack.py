@@ -80,12 +80,12 @@ class ContactSchedule:
         windows, start = [], None
         for k, on in enumerate(flags):
             if on and start is None:
-                start = t[k]
+                start = t[k] if k > 0 else -np.inf  # in contact from the start: and before it
             if not on and start is not None:
                 windows.append(Window(start, t[k - 1]))
                 start = None
         if start is not None:
-            windows.append(Window(start, t[-1]))
+            windows.append(Window(start, np.inf))  # in contact at the end: and after it
         return cls(frame, windows)
 
 

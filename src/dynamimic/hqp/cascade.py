@@ -146,12 +146,22 @@ def solve(levels: list[Level], n: int | None = None) -> Solution:
     n = check_levels(levels, n)
     space = _Subspace(n)
     qp_solves = fallbacks = 0
+    merged_until, try_merge = -1, True
     for k, level in enumerate(levels):
-        if level.rows == 0 or space.free == 0:
+        if level.rows == 0 or space.free == 0 or k <= merged_until:
             continue
         eq = level.is_equality
         if eq.all():
-            z, nullspace = _least_squares(level.A @ space.Z, level.lb - level.A @ space.x0)
+            C = level.A @ space.Z
+            if np.abs(C).max() <= _RANK_TOL * max(1.0, np.abs(level.A).max()):
+                continue  # the rows no longer depend on the free variables: their value is settled
+            group = _equality_run(levels, k)
+            if try_merge and len(group) > 1 and sum(lvl.rows for lvl in group) <= space.free:
+                if _solve_jointly(space, group):
+                    merged_until = k + len(group) - 1
+                    continue
+                try_merge = False  # levels conflict here; later runs likely too: stop spending SVDs
+            z, nullspace = _least_squares(C, level.lb - level.A @ space.x0)
             x_try = space.x0 + space.Z @ z
             if space.held_satisfied(x_try):
                 space.x0 = x_try
@@ -177,6 +187,33 @@ def solve(levels: list[Level], n: int | None = None) -> Solution:
     x, least_norm = _least_norm(space)
     info = {"qp_solves": qp_solves, "fallbacks": int(fallbacks), "least_norm": least_norm}
     return make_solution(levels, x, info=info)
+
+
+def _equality_run(levels: list[Level], k: int) -> list[Level]:
+    """The consecutive all-equality levels starting at k."""
+    run = []
+    for level in levels[k:]:
+        if level.rows == 0 or not level.is_equality.all():
+            break
+        run.append(level)
+    return run
+
+
+def _solve_jointly(space: _Subspace, group: list[Level]) -> bool:
+    """Solve consecutive equality levels with one SVD when they are compatible (each is met exactly, so
+    the joint solution set is the cascade's); False, with nothing changed, when they conflict."""
+    A = np.vstack([lvl.A for lvl in group])
+    b = np.concatenate([lvl.lb for lvl in group])
+    z, nullspace = _least_squares(A @ space.Z, b - A @ space.x0)
+    x_try = space.x0 + space.Z @ z
+    for lvl in group:
+        if np.linalg.norm(lvl.A @ x_try - lvl.lb) > 1e-9 * (1.0 + np.linalg.norm(lvl.lb)):
+            return False
+    if not space.held_satisfied(x_try):
+        return False
+    space.x0 = x_try
+    space.restrict(nullspace)
+    return True
 
 
 def _least_norm(space: _Subspace) -> tuple[np.ndarray, bool]:

@@ -7,7 +7,7 @@ the CMU conversions. What it does (times in seconds, `duration` = 10 s by defaul
 * knee bounce at 2.7 Hz (the paper's salient knee frequency) in two windows, 1-4 s and 6-9 s: the hips
   drop by up to 5 cm while both feet stay planted (legs solved analytically);
 * a weight shift onto the right foot between 4 and 7 s (hips move 6 cm toward the right foot);
-* arm waves: the left arm sways at 0.8 Hz, the right arm goes quickly up and down at 2 Hz;
+* arm waves: the left arm sways at 0.8 Hz, the right arm goes up and down at 1 Hz (within Talos' joint speed limits);
 * a torso twist of ±20° at 0.5 Hz and a small head nod.
 
 Everything is a smooth function of time, so the file is deterministic.
@@ -23,7 +23,7 @@ from scipy.spatial.transform import Rotation
 from .bvh import BvhJoint, write_bvh
 
 BOUNCE_HZ = 2.7
-RIGHT_ARM_HZ = 2.0
+RIGHT_ARM_HZ = 1.0
 _POS = ["Xposition", "Yposition", "Zposition"]
 _ROT = ["Zrotation", "Yrotation", "Xrotation"]
 
@@ -124,7 +124,7 @@ def demo_dance_channels(fs: float = 200.0, duration: float = 10.0):
     set_rot("Head", Rotation.from_euler("X", 8.0 * np.sin(2 * np.pi * 1.0 * t)[:, None], degrees=True).as_matrix())
     # Arms: Z rotation lowers (left, negative) or lowers (right, positive) the arm from horizontal.
     left = -55.0 + 25.0 * np.sin(2 * np.pi * 0.8 * t)
-    right = 55.0 - 45.0 * np.clip(np.sin(2 * np.pi * RIGHT_ARM_HZ * t), -1, 1) * _window(t, 2.0, 8.5)
+    right = 55.0 - 30.0 * np.clip(np.sin(2 * np.pi * RIGHT_ARM_HZ * t), -1, 1) * _window(t, 2.0, 8.5)
     set_rot("LeftArm", Rotation.from_euler("ZY", np.c_[left, -10.0 + 0 * t], degrees=True).as_matrix())
     set_rot("RightArm", Rotation.from_euler("ZY", np.c_[right, 10.0 + 0 * t], degrees=True).as_matrix())
     set_rot("LeftForeArm", Rotation.from_euler("Y", (-30.0 - 15.0 * np.sin(2 * np.pi * 0.8 * t))[:, None], degrees=True).as_matrix())

@@ -1,0 +1,9 @@
+#!/usr/bin/env bash
+# The TSID environment for bench/step.py: tsid 1.10 from PyPI crashes in RobotWrapper here (heap
+# corruption); 1.7.1 works with an older Pinocchio, so it lives in its own virtual environment.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+if [ ! -x .venv-tsid/bin/python ]; then
+  python3.11 -m venv .venv-tsid
+fi
+.venv-tsid/bin/pip install -q "tsid==1.7.1" "pin<3.5" "cmeel-urdfdom<5" "cmeel-tinyxml2<11" example-robot-data numpy

@@ -1,0 +1,121 @@
+"""Time of one inverse-dynamics control step (dynamics terms + HQP), beside TSID, in one run.
+
+1. standing: Talos in half_sitting, both soles in contact, dynamimic's default stack (dynamics ≺
+   contacts ≺ contact forces ≺ limits ≺ balance ≺ posture ≺ rest, strict) against TSID 1.7.1 on the same
+   robot, contacts (same vertices, μ) and tasks (COM + posture, weighted), both integrated 2 s at 1 kHz;
+2. the demo dance and a shared CMU clip (cmu_05_12_dance), the first seconds of each: median / p95 step
+   time and the real-time factor of the whole loop (or where the motion diverged).
+
+TSID runs in its own environment (.venv-tsid, made by bench/setup_tsid.sh); without it the TSID
+column says so. Run: .venv/bin/python bench/step.py. Writes bench/results/step.json.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+import pinocchio as pin  # noqa: E402
+
+from dynamimic.control import ReferenceTrajectory, default_stack, run_inverse_dynamics  # noqa: E402
+from dynamimic.control.loop import DivergenceError  # noqa: E402
+from dynamimic.mocap import load_mocap  # noqa: E402
+from dynamimic.mocap.demo import write_demo_dance  # noqa: E402
+from dynamimic.retarget import retarget  # noqa: E402
+from dynamimic.retarget.solver import ReferenceMotion  # noqa: E402
+from dynamimic.robot import load_robot  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+TSID_PYTHON = REPO / ".venv-tsid" / "bin" / "python"
+CLIP = REPO.parent / "shared" / "data" / "mocap" / "cmu_05_12_dance.bvh"
+CLIP_SECONDS = 4.0
+STANDING_SECONDS = 2.0
+POSTURE_KP = 100.0
+
+
+def standing_reference(robot, duration: float) -> ReferenceMotion:
+    q = robot.q_reference.copy()
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, q)
+    q[2] -= data.oMf[robot.contacts[0].frame_id].translation[2]
+    t = np.arange(0.0, duration + 1e-9, 0.01)
+    contact = np.ones((len(t), len(robot.contacts)), dtype=bool)
+    return ReferenceMotion(t, np.tile(q, (len(t), 1)), 100.0, robot.actuated_joint_names, contact,
+                           [c.frame for c in robot.contacts])
+
+
+def stats(times_s) -> dict:
+    us = np.asarray(times_s) * 1e6
+    return {"median_us": float(np.median(us)), "p95_us": float(np.percentile(us, 95)), "steps": int(us.size)}
+
+
+def ours(robot, reference: ReferenceMotion, seconds: float) -> tuple[dict, float]:
+    traj = ReferenceTrajectory(reference, robot)
+    start = time.perf_counter()
+    motion = run_inverse_dynamics(robot, traj, default_stack(robot, traj, posture_kp=POSTURE_KP), duration=seconds,
+                                  progress=False)
+    wall = time.perf_counter() - start
+    out = stats(motion.step_times)
+    out["realtime_factor"] = float(motion.t[-1] / wall)
+    out["hqp_failures"] = int(motion.hqp_failures)
+    return out, float(np.abs(motion.q[-1, 2] - motion.q[0, 2]))
+
+
+def tsid_standing(robot, steps: int) -> dict:
+    if not TSID_PYTHON.exists():
+        return {"available": False, "why": "no .venv-tsid: run bench/setup_tsid.sh"}
+    args = {"steps": steps, "mu": robot.friction, "vertices": robot.contacts[0].vertices.tolist(), "kp": POSTURE_KP}
+    proc = subprocess.run([str(TSID_PYTHON), str(REPO / "bench" / "tsid_step.py"), json.dumps(args)],
+                          capture_output=True, text=True, env=dict(os.environ, OMP_NUM_THREADS="1"))
+    if proc.returncode != 0:
+        return {"available": False, "why": f"tsid_step.py exit {proc.returncode}: {proc.stderr[-300:]}"}
+    result = json.loads(proc.stdout)
+    out = stats(np.array(result["step_us"]) * 1e-6)
+    out.update(available=True, qp_status=result["status"], variables=result["n_var"],
+               base_drift_m=result["base_drift_m"])
+    return out
+
+
+def main() -> None:
+    robot = load_robot("talos")
+    standing, sag = ours(robot, standing_reference(robot, STANDING_SECONDS), STANDING_SECONDS)
+    standing["base_drift_m"] = sag
+    tsid = tsid_standing(robot, int(STANDING_SECONDS * 1000) + 1)
+    results = {"robot": "talos", "standing_dynamimic": standing, "standing_tsid": tsid, "clips": {}}
+    if tsid.get("available"):
+        results["ratio_dynamimic_over_tsid_median"] = standing["median_us"] / tsid["median_us"]
+    print(f"standing, dynamimic strict stack: median {standing['median_us']:.0f} us, p95 {standing['p95_us']:.0f} us")
+    if tsid.get("available"):
+        print(f"standing, TSID weighted QP:       median {tsid['median_us']:.0f} us, p95 {tsid['p95_us']:.0f} us")
+        print(f"ratio dynamimic / TSID (median): {results['ratio_dynamimic_over_tsid_median']:.1f}")
+    else:
+        print(f"TSID: {tsid['why']}")
+    clips = [write_demo_dance(REPO / "bench" / "results" / "demo_dance.bvh")] + ([CLIP] if CLIP.is_file() else [])
+    for clip in clips:
+        reference, _ = retarget(load_mocap(clip), robot, progress=False)
+        try:
+            on_clip, _ = ours(robot, reference, CLIP_SECONDS)
+        except DivergenceError as e:
+            on_clip = {"diverged": str(e)}
+            print(f"{clip.name}: {e}")
+        else:
+            print(f"{clip.name}, first {CLIP_SECONDS:g} s: median {on_clip['median_us']:.0f} us, p95 "
+                  f"{on_clip['p95_us']:.0f} us, real-time factor {on_clip['realtime_factor']:.2f}, "
+                  f"HQP failures {on_clip['hqp_failures']}")
+        results["clips"][clip.name] = {"seconds": CLIP_SECONDS, **on_clip}
+    out = REPO / "bench" / "results" / "step.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(results, indent=2) + "\n")
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
