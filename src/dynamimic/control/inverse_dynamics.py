@@ -123,7 +123,7 @@ class InverseDynamics:
             A = np.zeros((idx.size, n))
             A[np.arange(idx.size), idx] = 1.0
             levels.append(Level(A, np.concatenate(force_lo), np.concatenate(force_hi), "contact forces"))
-        levels.append(self._limit_level(state, dyn_A, b, n))
+        levels += self._limit_levels(state, dyn_A, b, n)
         if caps:
             # per vertex f_z <= share · weight / np while a contact is made or broken
             levels.append(Level(np.vstack(caps), np.full(sum(len(h) for h in cap_hi), -np.inf),
@@ -140,14 +140,11 @@ class InverseDynamics:
         levels.append(Level.equality(rest, np.zeros(nv), "rest"))
         return levels, n, contacts, dyn_A
 
-    def _limit_level(self, state: State, dyn_A: np.ndarray, b: np.ndarray, n: int) -> Level:
+    def _limit_levels(self, state: State, dyn_A: np.ndarray, b: np.ndarray, n: int) -> list[Level]:
+        """Joint limits, then torque limits: two levels, since their rows have different units and a
+        pose whose torques cannot be held must not buy torque with joint speed."""
         opt, model, nv = self.options, self.model, self.model.nv
-        A, lo, hi = [], [], []
-        if opt.torque_limits and self._torque_rows.size:
-            rows = 6 + self._torque_rows
-            A.append(dyn_A[rows])
-            lo.append(-self._tau_max - b[rows])
-            hi.append(self._tau_max - b[rows])
+        levels = []
         if opt.joint_limits:
             # One row per joint (two parallel rows would make a degenerate corner for the QP): the
             # velocity bound and the position look-ahead, the position bound winning where they conflict.
@@ -161,12 +158,11 @@ class InverseDynamics:
             lower[clash], upper[clash] = pos_lo[clash], pos_hi[clash]
             sel = np.zeros((nv - 6, n))
             sel[np.arange(nv - 6), np.arange(6, nv)] = 1.0
-            A.append(sel)
-            lo.append(lower)
-            hi.append(upper)
-        if not A:
-            return Level(np.zeros((0, n)), np.zeros(0), np.zeros(0), "limits")
-        return Level(np.vstack(A), np.concatenate(lo), np.concatenate(hi), "limits")
+            levels.append(Level(sel, lower, upper, "joint limits"))
+        if opt.torque_limits and self._torque_rows.size:
+            rows = 6 + self._torque_rows
+            levels.append(Level(dyn_A[rows], -self._tau_max - b[rows], self._tau_max - b[rows], "torque limits"))
+        return levels
 
     # ----- the step -----
     def step(self, t: float, q: np.ndarray, v: np.ndarray) -> StepResult:

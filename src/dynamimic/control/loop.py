@@ -124,24 +124,11 @@ def _soles_on_floor(robot: RobotModel, q: np.ndarray, frames: list[str]) -> np.n
     return q
 
 
-def _still_soles(robot: RobotModel, q: np.ndarray, v: np.ndarray, frames: list[str]) -> np.ndarray:
-    """The velocity closest to v with the soles in contact at rest: the retargeted feet are never quite
-    still, and a contact that starts moving would need an impulse to stop."""
-    if not frames:
-        return v
-    model, data = robot.model, robot.model.createData()
-    pin.computeJointJacobians(model, data, q)
-    pin.updateFramePlacements(model, data)
-    J = np.vstack([pin.getFrameJacobian(model, data, robot.frame_id(f), pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
-                   for f in frames])
-    return v - np.linalg.pinv(J) @ (J @ v)
-
-
 def run_inverse_dynamics(robot: RobotModel, reference: ReferenceTrajectory, stack: Stack,
                          options: DynamicsOptions | None = None, duration: float | None = None,
                          progress: bool | None = None) -> Motion:
-    """Integrate the stack at dt from the reference's first state (semi-implicit Euler on the manifold:
-    v ← v + q̈ dt, q ← integrate(q, v dt))."""
+    """Integrate the stack at dt from rest in the reference's first configuration (semi-implicit Euler
+    on the manifold: v ← v + q̈ dt, q ← integrate(q, v dt))."""
     options = options or DynamicsOptions()
     duration = reference.duration if duration is None else min(duration, reference.duration)
     steps = int(round(duration / options.dt)) + 1
@@ -152,10 +139,10 @@ def run_inverse_dynamics(robot: RobotModel, reference: ReferenceTrajectory, stac
         raise ValueError(f"robot {robot.name}: every sole needs the same number of vertices for motion.npz")
     nvtx = n_vert.pop()
     idyn = InverseDynamics(robot, stack, options, duration)
-    q, v = reference.initial_state()
-    standing = [c.frame for c in stack.contacts if c.active(0.0)]
-    q = _soles_on_floor(robot, q, standing)
-    v = _still_soles(robot, q, v, standing)
+    # Start at rest in the first reference configuration: the retargeted velocity at the first sample
+    # is a finite difference of the capture's first frames, not consistent with the soles' contacts.
+    q = _soles_on_floor(robot, reference.configuration(0.0), [c.frame for c in stack.contacts if c.active(0.0)])
+    v = np.zeros(model.nv)
     out = {k: np.zeros((steps, d)) for k, d in (("q", model.nq), ("v", model.nv), ("a", model.nv),
                                                  ("tau", model.nv - 6), ("zmp", 3), ("com", 3))}
     f_vertices = np.zeros((steps, len(frames), nvtx, 3))

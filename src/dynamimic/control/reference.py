@@ -8,20 +8,29 @@ the reference samples, splined the same way: position in the world and roll-pitc
 from __future__ import annotations
 
 
+from dataclasses import replace
+
 import numpy as np
 import pinocchio as pin
 from scipy.interpolate import CubicSpline
+from scipy.signal import butter, filtfilt
 
 from ..retarget.solver import ReferenceMotion
 from ..robot.model import RobotModel
 
 
 class ReferenceTrajectory:
-    def __init__(self, reference: ReferenceMotion, robot: RobotModel):
+    """q*(t) and its derivatives for the loop. `smoothing_hz` low-passes the samples first (zero-phase
+    Butterworth, order 4, on the joints and the base position): retargeted captures jump by up to a few
+    tenths of a radian between frames (marker noise, IK branch changes), and a spline through a jump
+    asks the posture PD for hundreds of rad/s². None keeps the samples as they are."""
+
+    def __init__(self, reference: ReferenceMotion, robot: RobotModel, smoothing_hz: float | None = 8.0):
         if reference.q.shape[1] != robot.nq:
             raise ValueError(f"reference has {reference.q.shape[1]} coordinates, robot {robot.name} has {robot.nq}")
         self.robot = robot
-        self.reference = reference
+        self.reference = _smoothed(reference, smoothing_hz)
+        reference = self.reference
         self.t = reference.t - reference.t[0]
         self.duration = float(self.t[-1])
         self._joints = CubicSpline(self.t, reference.q[:, 7:], axis=0)
@@ -48,14 +57,6 @@ class ReferenceTrajectory:
         q[7:] = self._joints(self._clip(t))
         return q
 
-    def initial_state(self):
-        """(q, v) at t = 0: the first sample, the free flyer's velocity from the first two samples."""
-        q0 = self.reference.q[0].copy()
-        v0 = np.zeros(self.robot.nv)
-        v0[:6] = pin.difference(self.robot.model, self.reference.q[0], self.reference.q[1])[:6] / (self.t[1] - self.t[0])
-        v0[6:] = self._dq(0.0)
-        return q0, v0
-
     def frame(self, frame_id: int) -> CubicSpline:
         """x_o(t) of one frame: a spline of (x, y, z, roll, pitch, yaw) over the reference samples."""
         if frame_id not in self._frames:
@@ -75,6 +76,16 @@ class ReferenceTrajectory:
         s = self.frame(frame_id)
         t = self._clip(t)
         return s(t), s(t, 1), s(t, 2)
+
+
+def _smoothed(reference: ReferenceMotion, cutoff_hz: float | None) -> ReferenceMotion:
+    if cutoff_hz is None or cutoff_hz >= 0.5 * reference.fs or len(reference.t) < 16:
+        return reference
+    b, a = butter(4, cutoff_hz / (0.5 * reference.fs))
+    q = reference.q.copy()
+    q[:, :3] = filtfilt(b, a, q[:, :3], axis=0)
+    q[:, 7:] = filtfilt(b, a, q[:, 7:], axis=0)
+    return replace(reference, q=q)
 
 
 def _com_positions(robot: RobotModel, qs: np.ndarray) -> np.ndarray:

@@ -1,8 +1,9 @@
 """The stack of tasks and its timeline: which tasks and contacts are active when, at which priority.
 
 Priorities are numbers, lower first; tasks with equal priority share one level. The fixed levels above
-every task are, in order: dynamics (1) ≺ contacts (2) ≺ contact forces (4, friction) ≺ limits (torque,
-joint position and velocity) ≺ weight transfer (the ramp of a contact that is made or broken).
+every task are, in order: dynamics (1) ≺ contacts (2) ≺ contact forces (4, friction) ≺ joint limits
+(position and velocity) ≺ torque limits ≺ weight transfer (the ramp of a contact that is made or broken).
+Below every task, a last level asks q̈ = 0 for what the tasks leave free.
 """
 
 from __future__ import annotations

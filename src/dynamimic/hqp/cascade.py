@@ -156,11 +156,15 @@ def solve(levels: list[Level], n: int | None = None) -> Solution:
             if np.abs(C).max() <= _RANK_TOL * max(1.0, np.abs(level.A).max()):
                 continue  # the rows no longer depend on the free variables: their value is settled
             group = _equality_run(levels, k)
+            # Only the leading run of equality levels is tried jointly (in the inverse dynamics:
+            # dynamics + contacts, always compatible); task levels below usually conflict, and a failed
+            # attempt costs one SVD for nothing.
             if try_merge and len(group) > 1 and sum(lvl.rows for lvl in group) <= space.free:
                 if _solve_jointly(space, group):
                     merged_until = k + len(group) - 1
+                    try_merge = False
                     continue
-                try_merge = False  # levels conflict here; later runs likely too: stop spending SVDs
+            try_merge = False
             z, nullspace = _least_squares(C, level.lb - level.A @ space.x0)
             x_try = space.x0 + space.Z @ z
             if space.held_satisfied(x_try):
