@@ -77,9 +77,10 @@ def check_physics(motion: Motion, robot, stride: int = 25) -> None:
     assert max(independent_residual(motion, robot, k) for k in steps) < 1e-6
     active = motion.contact_active
     fz = motion.f_vertices[..., 2]
-    assert fz[active].min() >= -1e-6
+    # QP round-off: the force variables are in units of ~110 N and held to ~1e-7 of that
+    assert fz[active].min() >= -1e-4
     tangential = np.abs(motion.f_vertices[..., :2])
-    assert np.all(tangential[active] <= robot.friction * fz[active][:, :, None] + 1e-6)
+    assert np.all(tangential[active] <= robot.friction * fz[active][:, :, None] + 1e-4)
     assert np.all(motion.f_vertices[~active] == 0.0)
 
 

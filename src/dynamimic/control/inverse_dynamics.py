@@ -1,7 +1,7 @@
 """One step of the inverse dynamics (paper §III-C): state -> levels -> (q̈, τ, vertex forces).
 
 The variable is x = (q̈, ρ), ρ the force variables of the active contacts (vertex forces, or their
-friction-pyramid coordinates, see contacts.py). τ is eliminated: the actuated
+friction-pyramid coordinates, see contacts.py), in units of one vertex's share of the robot's weight. τ is eliminated: the actuated
 rows of eq. (10) give it, τ = M_a q̈ + b_a − (Σ J_cᵀ G_c f)_a, so only the 6 free-flyer rows remain as
 the dynamics level. This gives the same motion and forces as x = (q̈, τ, φc, f⊥); where the hierarchy
 leaves x free, a last level asks q̈ = 0 and the least-norm tie-break then takes the smallest ‖f‖²
@@ -58,6 +58,10 @@ class InverseDynamics:
         self.surfaces = {c.frame: c for c in robot.contacts}
         self.active: dict[str, SoleContact] = {}
         self.weight = pin.computeTotalMass(self.model) * GRAVITY
+        # Force variables in units of a vertex's share of the weight (~110 N for Talos): with newtons the
+        # nullspace of the dynamics rows mixes 1 rad/s² with ~100 N, and the task rows seen through it
+        # shrink to ~1e-2, which made the QPs of the task levels ill-conditioned.
+        self.force_unit = self.weight / sum(len(c.vertices) for c in robot.contacts)
         nv = self.model.nv
         self._zero = np.zeros(nv)
         tau_max = self.model.effortLimit[6:]
@@ -100,7 +104,7 @@ class InverseDynamics:
             J, rhs = c.acceleration_rows(model, data, state.v, Jc)
             contact_A.append(J)
             contact_b.append(rhs)
-            JcT_G[:, col - nv:col - nv + c.n_forces] = Jc.T @ c.generator(data)
+            JcT_G[:, col - nv:col - nv + c.n_forces] = Jc.T @ c.generator(data) * self.force_unit
             share = self.stack.schedule(c.surface.frame).load_share(state.t, opt.transition, self.t_end)
             bounded = np.flatnonzero(np.isfinite(c.lower)) if share > 0.0 else np.arange(c.n_forces)
             force_rows.append(col + bounded)
@@ -110,7 +114,7 @@ class InverseDynamics:
                 rows = np.zeros((len(c.vertices), n))
                 rows[:, col:col + c.n_forces] = c.normal_rows
                 caps.append(rows)
-                cap_hi.append(np.full(len(c.vertices), share * self.weight / len(c.vertices)))
+                cap_hi.append(np.full(len(c.vertices), share * self.weight / len(c.vertices) / self.force_unit))
             col += c.n_forces
         M, b = data.M, data.nle
         dyn_A = np.hstack([M, -JcT_G])  # M q̈ − Σ Jᵀ G B ρ = Sᵀτ − b
@@ -176,7 +180,7 @@ class InverseDynamics:
         forces, positions = {}, {}
         col = nv
         for c in contacts:
-            forces[c.surface.frame] = c.vertex_forces(x[col:col + c.n_forces])
+            forces[c.surface.frame] = c.vertex_forces(x[col:col + c.n_forces] * self.force_unit)
             positions[c.surface.frame] = c.vertex_positions(self.data)
             col += c.n_forces
         return StepResult(x[:nv].copy(), tau, forces, positions, sol)

@@ -71,8 +71,8 @@ def posture_target(reference: ReferenceTrajectory, v_indices: np.ndarray):
 def default_stack(robot: RobotModel, reference: ReferenceTrajectory, posture_kp: float = 100.0,
                   swing_kp: float = 400.0, balance_kp: float = 100.0, feedforward: bool = False) -> Stack:
     """Posture on every joint group (one level), contacts from the retargeting's phases; above the
-    posture, a balance task (the centre of mass's x-y follows the reference's, so that the weight moves
-    onto a stance foot as the human's did) and, for each sole whose contact is off, an operational task
+    posture, a balance task (the centre of mass follows the reference's, so that the weight moves onto a
+    stance foot as the human's did and the body keeps its height) and, for each sole whose contact is off, an operational task
     tracking its reference x_o(t). `balance_kp = 0` leaves the balance task out (the paper's stack)."""
     ref = reference.reference
     schedules = [ContactSchedule.from_phases(c.frame, reference.t, ref.contact[:, ref.contact_frames.index(c.frame)])
@@ -83,7 +83,16 @@ def default_stack(robot: RobotModel, reference: ReferenceTrajectory, posture_kp:
         stack.add(PostureTask(f"posture:{group}", idx, posture_target(reference, idx), posture_kp, feedforward),
                   POSTURE_PRIORITY)
     if balance_kp > 0:
-        stack.add(ComTask("balance:com_xy", [1, 1, 0], reference.com_state, balance_kp), BALANCE_PRIORITY)
+        # The COM follows the reference's, its height shifted by what putting the soles on the floor
+        # moved the start (the retargeting's floor is a median; the shift is a few cm at most).
+        dz = start_configuration(robot, reference, stack)[2] - reference.configuration(0.0)[2]
+        shift = np.array([0.0, 0.0, dz])
+
+        def balance_target(t):
+            c, cd, cdd = reference.com_state(t)
+            return c + shift, cd, cdd
+
+        stack.add(ComTask("balance:com", [1, 1, 1], balance_target, balance_kp), BALANCE_PRIORITY)
     for schedule in schedules:
         add_swing_task(stack, robot, reference, schedule, swing_kp)
     return stack
@@ -112,9 +121,11 @@ def _complement(windows: list[Window], duration: float) -> list[Window]:
     return out
 
 
-def _soles_on_floor(robot: RobotModel, q: np.ndarray, frames: list[str]) -> np.ndarray:
-    """Lower or raise the whole robot so that the soles in contact at the start stand at z = 0 (the
-    retargeting's floor is a median over the stance phases, a few mm off at any one frame)."""
+def start_configuration(robot: RobotModel, reference: ReferenceTrajectory, stack: Stack) -> np.ndarray:
+    """The first reference configuration, lowered or raised so that the soles in contact at the start
+    stand at z = 0 (the retargeting's floor is a median over the stance phases, off at any one frame)."""
+    q = reference.configuration(0.0)
+    frames = [c.frame for c in stack.contacts if c.active(0.0)]
     if not frames:
         return q
     data = robot.model.createData()
@@ -141,7 +152,7 @@ def run_inverse_dynamics(robot: RobotModel, reference: ReferenceTrajectory, stac
     idyn = InverseDynamics(robot, stack, options, duration)
     # Start at rest in the first reference configuration: the retargeted velocity at the first sample
     # is a finite difference of the capture's first frames, not consistent with the soles' contacts.
-    q = _soles_on_floor(robot, reference.configuration(0.0), [c.frame for c in stack.contacts if c.active(0.0)])
+    q = start_configuration(robot, reference, stack)
     v = np.zeros(model.nv)
     out = {k: np.zeros((steps, d)) for k, d in (("q", model.nq), ("v", model.nv), ("a", model.nv),
                                                  ("tau", model.nv - 6), ("zmp", 3), ("com", 3))}

@@ -21,7 +21,7 @@ from ..robot.model import RobotModel
 
 class ReferenceTrajectory:
     """q*(t) and its derivatives for the loop. `smoothing_hz` low-passes the samples first (zero-phase
-    Butterworth, order 4, on the joints and the base position): retargeted captures jump by up to a few
+    Butterworth, order 4, on the joints, the base position and the base quaternion, renormalised): retargeted captures jump by up to a few
     tenths of a radian between frames (marker noise, IK branch changes), and a spline through a jump
     asks the posture PD for hundreds of rad/s². None keeps the samples as they are."""
 
@@ -83,8 +83,11 @@ def _smoothed(reference: ReferenceMotion, cutoff_hz: float | None) -> ReferenceM
         return reference
     b, a = butter(4, cutoff_hz / (0.5 * reference.fs))
     q = reference.q.copy()
-    q[:, :3] = filtfilt(b, a, q[:, :3], axis=0)
-    q[:, 7:] = filtfilt(b, a, q[:, 7:], axis=0)
+    quat = q[:, 3:7]
+    flip = np.cumprod(np.where(np.sum(quat[1:] * quat[:-1], axis=1) < 0.0, -1.0, 1.0))
+    quat[1:] *= flip[:, None]  # one hemisphere, so that the components are smooth
+    q = filtfilt(b, a, q, axis=0)
+    q[:, 3:7] /= np.linalg.norm(q[:, 3:7], axis=1, keepdims=True)
     return replace(reference, q=q)
 
 

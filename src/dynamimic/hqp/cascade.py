@@ -132,6 +132,10 @@ def _level_qp(space: _Subspace, level: Level):
         y, _, exitflag, _ = daqp.solve(H, np.zeros(r + m), Aqp, hi, lo, sense, primal_tol=1e-10)
         if exitflag >= 1 and _within(Aqp @ y, lo, hi):
             return y[:r], exitflag
+    if level.is_equality.all():  # w eliminated: the form daqp solved where the (z, w) one failed
+        z = _equality_level_qp(space, level, C, Ax0)
+        if z is not None:
+            return z, _FALLBACK
     # Last resort on a degenerate level: ProxQP, whose proximal method takes the semidefinite cost and
     # dependent rows as they are (counted in Solution.info["fallbacks"]).
     H[np.arange(r), np.arange(r)] = 0.0
@@ -140,6 +144,24 @@ def _level_qp(space: _Subspace, level: Level):
     if res.info.status == proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED and _within(Aqp @ res.x, lo, hi):
         return res.x[:r], _FALLBACK
     return None, exitflag
+
+
+def _equality_level_qp(space: _Subspace, level: Level, C: np.ndarray, Ax0: np.ndarray):
+    """min ‖C z − d‖² + ε‖z‖² over the held rows (ε ≤ 1e-4 · ‖C‖², a bias of that order on the level's
+    least-squares compromise, only on levels where the (z, w) QP failed)."""
+    if space.Ain.shape[0] == 0:
+        return None
+    d = level.lb - Ax0
+    Ch = space.Ain @ space.Z
+    Ah0 = space.Ain @ space.x0
+    lo, hi = np.maximum(space.lo - Ah0, -_BIG), np.minimum(space.hi - Ah0, _BIG)
+    CtC, Ctd = C.T @ C, C.T @ d
+    scale = max(1.0, float(np.abs(CtC).max()))
+    for eps in _EPS_LADDER:
+        z, _, exitflag, _ = daqp.solve(CtC + eps * scale * np.eye(space.free), -Ctd, Ch, hi, lo, primal_tol=1e-10)
+        if exitflag >= 1 and _within(Ch @ z, lo, hi):
+            return z
+    return None
 
 
 def solve(levels: list[Level], n: int | None = None) -> Solution:
