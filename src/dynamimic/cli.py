@@ -9,7 +9,8 @@ from pathlib import Path
 from .errors import InputError
 
 
-def _retarget(clip: Path, robot_name: str, out: Path, bvh_scale: float | None) -> dict:
+def _retarget(clip: Path, robot_name: str, out: Path, bvh_scale: float | None):
+    """Retarget and write DIR/reference.npz and DIR/retarget.json; returns (reference, report)."""
     from .io import write_json
     from .mocap import load_mocap
     from .retarget import retarget
@@ -22,7 +23,7 @@ def _retarget(clip: Path, robot_name: str, out: Path, bvh_scale: float | None) -
     report["mocap"] = str(clip)
     reference.save(out / "reference.npz")
     write_json(out / "retarget.json", report)
-    return report
+    return reference, report
 
 
 def _summary(report: dict) -> str:
@@ -33,21 +34,20 @@ def _summary(report: dict) -> str:
 
 
 def cmd_retarget(args) -> None:
-    report = _retarget(Path(args.clip), args.robot, Path(args.output), args.bvh_scale)
+    _, report = _retarget(Path(args.clip), args.robot, Path(args.output), args.bvh_scale)
     print(_summary(report))
     print(f"wrote {Path(args.output) / 'reference.npz'} and {Path(args.output) / 'retarget.json'}")
 
 
-def _dynamics(robot_name: str, out: Path, options, duration: float | None, posture_kp: float,
+def _dynamics(reference_motion, robot_name: str, out: Path, options, duration: float | None, posture_kp: float,
               feedforward: bool) -> dict:
-    """Inverse dynamics on DIR/reference.npz: writes DIR/motion.npz and returns the dynamics metrics."""
+    """Inverse dynamics on the reference: writes DIR/motion.npz and returns the dynamics metrics."""
     from .analysis import dynamics_metrics
     from .control import ReferenceTrajectory, default_stack, run_inverse_dynamics
-    from .retarget.solver import ReferenceMotion
     from .robot import load_robot
 
     robot = load_robot(robot_name)
-    reference = ReferenceTrajectory(ReferenceMotion.load(out / "reference.npz"), robot)
+    reference = ReferenceTrajectory(reference_motion, robot)
     stack = default_stack(robot, reference, posture_kp=posture_kp, feedforward=feedforward)
     motion = run_inverse_dynamics(robot, reference, stack, options, duration, progress=True)
     metrics = dynamics_metrics(motion, robot, reference, motion.step_times, options.dt)
@@ -73,9 +73,9 @@ def _options(args):
 def _run_pipeline(clip: Path, args, out: Path) -> None:
     from .io import write_json
 
-    report = _retarget(clip, args.robot, out, getattr(args, "bvh_scale", None))
+    reference, report = _retarget(clip, args.robot, out, getattr(args, "bvh_scale", None))
     print(_summary(report))
-    metrics = _dynamics(args.robot, out, _options(args), args.duration, args.posture_kp, args.feedforward)
+    metrics = _dynamics(reference, args.robot, out, _options(args), args.duration, args.posture_kp, args.feedforward)
     print(_dynamics_summary(metrics))
     write_json(out / "metrics.json", {"retarget": report, "dynamics": metrics})
     print(f"wrote {out / 'reference.npz'}, {out / 'motion.npz'} and {out / 'metrics.json'}")

@@ -57,13 +57,13 @@ class SoleContact:
     def jacobian(self, model, data) -> np.ndarray:
         return pin.getFrameJacobian(model, data, self.frame_id, LWA)
 
-    def acceleration_rows(self, model, data, v: np.ndarray, J: np.ndarray):
-        """(J_c, rhs) of the contact's 6 acceleration rows."""
+    def acceleration_rhs(self, model, data, v: np.ndarray, J: np.ndarray) -> np.ndarray:
+        """The right-hand side of the contact's 6 acceleration rows J_c q̈ = rhs (J = its Jacobian)."""
         M = data.oMf[self.frame_id]
         drift = pin.getFrameClassicalAcceleration(model, data, self.frame_id, LWA).vector
         error = np.r_[M.translation - self.anchor.translation,
                       pin.log3(M.rotation @ self.anchor.rotation.T)]
-        return J, -drift - self.kp * error - self.kd * (J @ v)
+        return -drift - self.kp * error - self.kd * (J @ v)
 
     def generator(self, data) -> np.ndarray:
         """G B (6 × n_forces): the force variables -> wrench at the sole origin (world axes)."""

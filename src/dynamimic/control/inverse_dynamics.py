@@ -91,48 +91,65 @@ class InverseDynamics:
 
     # ----- levels -----
     def levels(self, state: State) -> tuple[list[Level], int, list[SoleContact], np.ndarray]:
-        model, data, opt = self.model, self.data, self.options
-        nv = model.nv
+        """The hierarchy of this step, its number of variables, the active contacts and the dynamics
+        rows [M, −Σ Jᵀ G B] (their actuated rows give τ)."""
+        nv = self.model.nv
         contacts = list(self.active.values())
-        nf = sum(c.n_forces for c in contacts)
-        n = nv + nf
-        JcT_G = np.zeros((nv, nf))
-        contact_A, contact_b, force_rows, force_lo, force_hi, caps, cap_hi = [], [], [], [], [], [], []
+        n = nv + sum(c.n_forces for c in contacts)
+        contact_levels, JcT_G = self._contact_levels(state, contacts, n)
+        b = self.data.nle
+        dyn_A = np.hstack([self.data.M, -JcT_G])  # M q̈ − Σ Jᵀ G B ρ = Sᵀτ − b
+        levels = [Level.equality(dyn_A[:6], -b[:6], "dynamics")]
+        levels += contact_levels[:2]
+        levels += self._limit_levels(state, dyn_A, b, n)
+        levels += contact_levels[2:]
+        levels += self._task_levels(state, n)
+        return levels, n, contacts, dyn_A
+
+    def _contact_levels(self, state: State, contacts: list[SoleContact], n: int):
+        """[contacts, contact forces] and, while a load ramps, [weight transfer]; and Σ Jᵀ G B."""
+        model, data, opt, nv = self.model, self.data, self.options, self.model.nv
+        JcT_G = np.zeros((nv, n - nv))
+        if not contacts:
+            return [], JcT_G
+        accel = np.zeros((6 * len(contacts), n))
+        rhs, bounded_cols, lo, hi, caps, cap_hi = [], [], [], [], [], []
         col = nv
-        for c in contacts:
+        for i, c in enumerate(contacts):
             Jc = c.jacobian(model, data)
-            J, rhs = c.acceleration_rows(model, data, state.v, Jc)
-            contact_A.append(J)
-            contact_b.append(rhs)
+            accel[6 * i:6 * i + 6, :nv] = Jc
+            rhs.append(c.acceleration_rhs(model, data, state.v, Jc))
             JcT_G[:, col - nv:col - nv + c.n_forces] = Jc.T @ c.generator(data) * self.force_unit
             share = self.stack.schedule(c.surface.frame).load_share(state.t, opt.transition, self.t_end)
-            bounded = np.flatnonzero(np.isfinite(c.lower)) if share > 0.0 else np.arange(c.n_forces)
-            force_rows.append(col + bounded)
-            force_lo.append(c.lower[bounded] if share > 0.0 else np.zeros(c.n_forces))
-            force_hi.append(np.full(bounded.size, np.inf) if share > 0.0 else np.zeros(c.n_forces))  # share 0: no load
-            if 0.0 < share < 1.0:
+            if share > 0.0:
+                cols = np.flatnonzero(np.isfinite(c.lower))
+                lo.append(c.lower[cols])
+                hi.append(np.full(cols.size, np.inf))
+            else:  # no load yet (or any more): its force variables are zero
+                cols = np.arange(c.n_forces)
+                lo.append(np.zeros(c.n_forces))
+                hi.append(np.zeros(c.n_forces))
+            bounded_cols.append(col + cols)
+            if 0.0 < share < 1.0:  # per vertex f_z <= share · weight / np
                 rows = np.zeros((len(c.vertices), n))
                 rows[:, col:col + c.n_forces] = c.normal_rows
                 caps.append(rows)
                 cap_hi.append(np.full(len(c.vertices), share * self.weight / len(c.vertices) / self.force_unit))
             col += c.n_forces
-        M, b = data.M, data.nle
-        dyn_A = np.hstack([M, -JcT_G])  # M q̈ − Σ Jᵀ G B ρ = Sᵀτ − b
-        levels = [Level.equality(dyn_A[:6], -b[:6], "dynamics")]
-        if contacts:
-            A = np.zeros((6 * len(contacts), n))
-            A[:, :nv] = np.vstack(contact_A)
-            levels.append(Level.equality(A, np.concatenate(contact_b), "contacts"))
-            idx = np.concatenate(force_rows)
-            A = np.zeros((idx.size, n))
-            A[np.arange(idx.size), idx] = 1.0
-            levels.append(Level(A, np.concatenate(force_lo), np.concatenate(force_hi), "contact forces"))
-        levels += self._limit_levels(state, dyn_A, b, n)
+        idx = np.concatenate(bounded_cols)
+        bounds = np.zeros((idx.size, n))
+        bounds[np.arange(idx.size), idx] = 1.0
+        levels = [Level.equality(accel, np.concatenate(rhs), "contacts"),
+                  Level(bounds, np.concatenate(lo), np.concatenate(hi), "contact forces")]
         if caps:
-            # per vertex f_z <= share · weight / np while a contact is made or broken
-            levels.append(Level(np.vstack(caps), np.full(sum(len(h) for h in cap_hi), -np.inf),
-                                np.concatenate(cap_hi), "weight transfer"))
-        for priority, tasks in self.stack.task_levels(state.t):
+            cap_hi = np.concatenate(cap_hi)
+            levels.append(Level(np.vstack(caps), np.full(cap_hi.size, -np.inf), cap_hi, "weight transfer"))
+        return levels, JcT_G
+
+    def _task_levels(self, state: State, n: int) -> list[Level]:
+        nv = self.model.nv
+        levels = []
+        for _, tasks in self.stack.task_levels(state.t):
             rows = [task.rows(state.t, state) for task in tasks]
             A = np.zeros((sum(J.shape[0] for J, _ in rows), n))
             A[:, :nv] = np.vstack([J for J, _ in rows])
@@ -142,7 +159,7 @@ class InverseDynamics:
         rest = np.zeros((nv, n))
         rest[:, :nv] = np.eye(nv)
         levels.append(Level.equality(rest, np.zeros(nv), "rest"))
-        return levels, n, contacts, dyn_A
+        return levels
 
     def _limit_levels(self, state: State, dyn_A: np.ndarray, b: np.ndarray, n: int) -> list[Level]:
         """Joint limits, then torque limits: two levels, since their rows have different units and a
