@@ -23,10 +23,10 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
-import pinocchio as pin  # noqa: E402
 
 from dynamimic.control import ReferenceTrajectory, default_stack, run_inverse_dynamics  # noqa: E402
 from dynamimic.control.loop import DivergenceError  # noqa: E402
+from dynamimic.control.reference import standing_reference  # noqa: E402
 from dynamimic.mocap import load_mocap  # noqa: E402
 from dynamimic.mocap.demo import write_demo_dance  # noqa: E402
 from dynamimic.retarget import retarget  # noqa: E402
@@ -39,17 +39,6 @@ CLIP = REPO.parent / "shared" / "data" / "mocap" / "cmu_05_12_dance.bvh"
 CLIP_SECONDS = 4.0
 STANDING_SECONDS = 2.0
 POSTURE_KP = 100.0
-
-
-def standing_reference(robot, duration: float) -> ReferenceMotion:
-    q = robot.q_reference.copy()
-    data = robot.model.createData()
-    pin.framesForwardKinematics(robot.model, data, q)
-    q[2] -= data.oMf[robot.contacts[0].frame_id].translation[2]
-    t = np.arange(0.0, duration + 1e-9, 0.01)
-    contact = np.ones((len(t), len(robot.contacts)), dtype=bool)
-    return ReferenceMotion(t, np.tile(q, (len(t), 1)), 100.0, robot.actuated_joint_names, contact,
-                           [c.frame for c in robot.contacts])
 
 
 def stats(times_s) -> dict:

@@ -9,6 +9,7 @@ import pytest
 from dynamimic.control import (DynamicsOptions, OperationalTask, PostureTask, ReferenceTrajectory, Stack,
                                Window, default_stack, run_inverse_dynamics)
 from dynamimic.control.loop import POSTURE_PRIORITY, Motion, posture_target
+from dynamimic.control.reference import standing_reference as held_posture
 from dynamimic.control.stack import ContactSchedule
 from dynamimic.control.tasks import add, constant, keyframes
 from dynamimic.retarget.solver import ReferenceMotion
@@ -16,21 +17,16 @@ from dynamimic.retarget.solver import ReferenceMotion
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
-def standing_reference(robot, duration=2.0, changes=None, fs=100.0) -> ReferenceMotion:
+def standing_reference(robot, duration=2.0, changes=None) -> ReferenceMotion:
     """half_sitting (soles on z = 0) held for `duration`; `changes` {joint: value} reached by a smooth
     ramp from 0.2 to 1.0 s."""
-    q = robot.q_reference.copy()
-    data = robot.model.createData()
-    pin.framesForwardKinematics(robot.model, data, q)
-    q[2] -= data.oMf[robot.contacts[0].frame_id].translation[2]
-    t = np.arange(0.0, duration + 1e-9, 1.0 / fs)
-    qs = np.tile(q, (len(t), 1))
+    reference = held_posture(robot, duration)
+    t, qs = reference.t, reference.q
     for joint, value in (changes or {}).items():
         i = robot.joint_q_index(joint)
         s = np.clip((t - 0.2) / 0.8, 0.0, 1.0)
-        qs[:, i] = q[i] + (value - q[i]) * s * s * (3.0 - 2.0 * s)
-    contact = np.ones((len(t), len(robot.contacts)), dtype=bool)
-    return ReferenceMotion(t, qs, fs, robot.actuated_joint_names, contact, [c.frame for c in robot.contacts])
+        qs[:, i] = qs[0, i] + (value - qs[0, i]) * s * s * (3.0 - 2.0 * s)
+    return reference
 
 
 def frame_placement(robot, q, frame):

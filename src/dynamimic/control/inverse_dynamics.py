@@ -75,7 +75,7 @@ class InverseDynamics:
         pin.computeAllTerms(model, data, q, v)
         pin.forwardKinematics(model, data, q, v, self._zero)  # a = 0: classical accelerations are J̇ q̇
         pin.updateFramePlacements(model, data)
-        pin.centerOfMass(model, data, q, v, self._zero)
+        pin.centerOfMass(model, data, pin.KinematicLevel.ACCELERATION)  # c, ċ, c̈ drift from the kinematics above
         return State(t, q, v, model, data)
 
     def _update_contacts(self, t: float) -> None:

@@ -78,6 +78,19 @@ class ReferenceTrajectory:
         return s(t), s(t, 1), s(t, 2)
 
 
+def standing_reference(robot: RobotModel, duration: float, fs: float = 100.0) -> ReferenceMotion:
+    """The robot's reference posture (soles moved onto z = 0) held for `duration`, both soles in
+    contact: the reference for balancing in place, and the start of hand-made references."""
+    q = robot.q_reference.copy()
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, q)
+    q[2] -= data.oMf[robot.contacts[0].frame_id].translation[2]
+    t = np.arange(0.0, duration + 1e-9, 1.0 / fs)
+    contact = np.ones((len(t), len(robot.contacts)), dtype=bool)
+    return ReferenceMotion(t, np.tile(q, (len(t), 1)), fs, robot.actuated_joint_names, contact,
+                           [c.frame for c in robot.contacts])
+
+
 def _smoothed(reference: ReferenceMotion, cutoff_hz: float | None) -> ReferenceMotion:
     if cutoff_hz is None or cutoff_hz >= 0.5 * reference.fs or len(reference.t) < 16:
         return reference
