@@ -7,6 +7,8 @@ from pathlib import Path
 
 import pytest
 
+import dynamimic.physics  # noqa: F401  (chooses MuJoCo's off-screen GL back end before mujoco is imported)
+
 REPO = Path(__file__).resolve().parents[1]
 MOCAP_DIR = REPO.parent / "shared" / "data" / "mocap"
 CMU_CLIPS = sorted(p.name for p in MOCAP_DIR.glob("*.bvh")) if MOCAP_DIR.is_dir() else []

@@ -41,9 +41,11 @@ def cmd_retarget(args) -> None:
 
 def _dynamics(reference_motion, robot_name: str, out: Path, options, duration: float | None, posture_kp: float,
               feedforward: bool) -> dict:
-    """Inverse dynamics on the reference: writes DIR/motion.npz and returns the dynamics metrics."""
+    """Inverse dynamics on the reference, then its MuJoCo validation: writes DIR/motion.npz and returns
+    {"dynamics": ..., "validation": ...}."""
     from .analysis import dynamics_metrics
     from .control import ReferenceTrajectory, default_stack, run_inverse_dynamics
+    from .physics.validate import validate
     from .robot import load_robot
 
     robot = load_robot(robot_name)
@@ -51,8 +53,19 @@ def _dynamics(reference_motion, robot_name: str, out: Path, options, duration: f
     stack = default_stack(robot, reference, posture_kp=posture_kp, feedforward=feedforward)
     motion = run_inverse_dynamics(robot, reference, stack, options, duration, progress=True)
     metrics = dynamics_metrics(motion, robot, reference, motion.step_times, options.dt)
+    validation, _ = validate(robot, motion, reference)
     motion.save(out / "motion.npz")
-    return metrics
+    return {"dynamics": metrics, "validation": validation}
+
+
+def _validation_summary(validation: dict) -> str:
+    lines = []
+    for name, m in validation.items():
+        state = f"fell at {m['fall_time_s']:.2f} s ({m['fall_reason']})" if m["fell"] else "stayed up"
+        lines.append(f"MuJoCo, {name}: {state}; foot slip {m['max_foot_slip_m'] * 1e3:.1f} mm, tracking rms "
+                     f"{m['tracking_rms_rad']:.4f} rad, torque/limit {m['max_torque_ratio']:.2f}, "
+                     f"feed-forward share {m['feedforward_share']:.0%}")
+    return "\n".join(lines)
 
 
 def _dynamics_summary(m: dict) -> str:
@@ -76,8 +89,9 @@ def _run_pipeline(clip: Path, args, out: Path) -> None:
     reference, report = _retarget(clip, args.robot, out, getattr(args, "bvh_scale", None))
     print(_summary(report))
     metrics = _dynamics(reference, args.robot, out, _options(args), args.duration, args.posture_kp, args.feedforward)
-    print(_dynamics_summary(metrics))
-    write_json(out / "metrics.json", {"retarget": report, "dynamics": metrics})
+    print(_dynamics_summary(metrics["dynamics"]))
+    print(_validation_summary(metrics["validation"]))
+    write_json(out / "metrics.json", {"retarget": report, **metrics})
     print(f"wrote {out / 'reference.npz'}, {out / 'motion.npz'} and {out / 'metrics.json'}")
 
 
@@ -96,6 +110,46 @@ def cmd_demo(args) -> None:
     clip = write_demo_dance(out / "demo_dance.bvh")
     print(f"wrote the demo dance {clip}")
     _run_pipeline(clip, args, out)
+
+
+def _saved_motion(motion_path: str, robot_name: str | None):
+    """(robot, motion, reference trajectory or None) from DIR/motion.npz and DIR/reference.npz."""
+    from .control import ReferenceTrajectory
+    from .control.loop import Motion
+    from .retarget.solver import ReferenceMotion
+    from .robot import load_robot
+
+    path = Path(motion_path)
+    motion = Motion.load(path)
+    robot = load_robot(robot_name or motion.robot or "talos")
+    if motion.joint_names != robot.actuated_joint_names:
+        raise InputError(f"{path}: joint_names", f"the joints of robot {robot.name!r} were expected (pass --robot)")
+    reference_path = path.parent / "reference.npz"
+    reference = ReferenceTrajectory(ReferenceMotion.load(reference_path), robot) if reference_path.is_file() else None
+    return robot, motion, reference
+
+
+def cmd_validate(args) -> None:
+    from .io import write_json
+    from .physics.validate import validate
+
+    path = Path(args.motion)
+    robot, motion, reference = _saved_motion(args.motion, args.robot)
+    validation, _ = validate(robot, motion, reference)
+    print(_validation_summary(validation))
+    if reference is None:
+        print(f"(no {path.parent / 'reference.npz'}: the kinematic replay is left out)")
+    write_json(path.parent / "validation.json", validation)
+    print(f"wrote {path.parent / 'validation.json'}")
+
+
+def cmd_video(args) -> None:
+    from .physics.video import check_output, render_video
+
+    robot, motion, reference = _saved_motion(args.motion, args.robot)
+    out = check_output(Path(args.output) if args.output else Path(args.motion).with_suffix(".mp4"))
+    render_video(robot, motion, out, reference, fps=args.fps)
+    print(f"wrote {out}")
 
 
 def _dynamics_arguments(p) -> None:
@@ -129,12 +183,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", default="out/demo", help="output folder (default out/demo)")
     _dynamics_arguments(p)
     p.set_defaults(func=cmd_demo)
+    p = sub.add_parser("validate", help="replay DIR/motion.npz in MuJoCo; writes DIR/validation.json")
+    p.add_argument("motion", help="a motion.npz written by run or demo")
+    p.add_argument("--robot", default=None, help="default: the robot named in motion.npz")
+    p.set_defaults(func=cmd_validate)
+    p = sub.add_parser("video", help="render DIR/motion.npz to an MP4 with MuJoCo (MUJOCO_GL=egl off-screen)")
+    p.add_argument("motion", help="a motion.npz written by run or demo")
+    p.add_argument("-o", "--output", default=None, help="the .mp4 to write (default: beside motion.npz)")
+    p.add_argument("--robot", default=None, help="default: the robot named in motion.npz")
+    p.add_argument("--fps", type=int, default=30)
+    p.set_defaults(func=cmd_video)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from .control.loop import DivergenceError
+    from .physics.video import RenderingUnavailable
 
     try:
         args.func(args)
@@ -144,6 +209,9 @@ def main(argv: list[str] | None = None) -> int:
     except DivergenceError as e:
         print(f"dynamimic: error: {e}; no motion.npz written", file=sys.stderr)
         return 3
+    except RenderingUnavailable as e:
+        print(f"dynamimic: error: {e}", file=sys.stderr)
+        return 4
     return 0
 
 

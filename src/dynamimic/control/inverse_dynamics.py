@@ -10,13 +10,14 @@ among the forces left free (it spreads the load evenly over the vertices).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
 
 from ..hqp import Level, Solution, WorkingSetSolver
-from ..robot.model import RobotModel
+from ..robot.model import ContactSurface, RobotModel
 from .contacts import SoleContact
 from .stack import Stack
 from .tasks import State
@@ -30,7 +31,13 @@ class DynamicsOptions:
 
     dt: float = 1e-3
     friction: bool = True          # linearised friction pyramid at each vertex (μ from the robot YAML)
-    torque_limits: bool = True     # |τ| <= the URDF's effort limits
+    torque_limits: bool = True     # |τ| <= torque_margin × the URDF's effort limits
+    # The motion plans with this share of each limit: the rest is the joint servos' headroom to correct
+    # tracking errors on the robot (a motion planned at 100 % leaves a saturated servo no authority).
+    torque_margin: float = 0.9
+    # m: the vertex forces act on the sole rectangle shrunk by this much on each side, so the centre of
+    # pressure of each foot stays this far inside the real sole (at the edge, any error tips the foot).
+    sole_margin: float = 0.02
     joint_limits: bool = True      # position (look-ahead `limit_horizon`) and velocity limits on q̈
     limit_horizon: float = 0.05    # s: q + q̇ h + ½ q̈ h² stays within the position limits
     contact_kp: float = 100.0      # contact drift stabilisation, 1/s² (0: the paper's exact eq. 2)
@@ -46,6 +53,17 @@ class StepResult:
     solution: Solution
 
 
+def shrink_sole(surface: ContactSurface, margin: float) -> ContactSurface:
+    """The sole with each vertex moved `margin` toward the centre along the sole's x and y axes
+    (exact for the rectangular soles of the robot YAMLs; a vertex never crosses the centre)."""
+    v = surface.vertices
+    centre = (v.min(axis=0) + v.max(axis=0)) / 2
+    offset = v[:, :2] - centre[:2]
+    shrunk = v.copy()
+    shrunk[:, :2] = centre[:2] + np.sign(offset) * np.maximum(np.abs(offset) - margin, 0.0)
+    return dataclasses.replace(surface, vertices=shrunk)
+
+
 class InverseDynamics:
     def __init__(self, robot: RobotModel, stack: Stack, options: DynamicsOptions, t_end: float):
         self.robot = robot
@@ -55,7 +73,7 @@ class InverseDynamics:
         self.options = options
         self.t_end = t_end
         self.solver = WorkingSetSolver()
-        self.surfaces = {c.frame: c for c in robot.contacts}
+        self.surfaces = {c.frame: shrink_sole(c, options.sole_margin) for c in robot.contacts}
         self.active: dict[str, SoleContact] = {}
         self.weight = pin.computeTotalMass(self.model) * GRAVITY
         # Force variables in units of a vertex's share of the weight (~110 N for Talos): with newtons the
@@ -66,7 +84,7 @@ class InverseDynamics:
         self._zero = np.zeros(nv)
         tau_max = self.model.effortLimit[6:]
         self._torque_rows = np.flatnonzero(np.isfinite(tau_max) & (tau_max > 0))
-        self._tau_max = tau_max[self._torque_rows]
+        self._tau_max = tau_max[self._torque_rows] * options.torque_margin
 
     # ----- state -----
     def update(self, t: float, q: np.ndarray, v: np.ndarray) -> State:

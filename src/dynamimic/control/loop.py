@@ -10,6 +10,7 @@ import numpy as np
 import pinocchio as pin
 from tqdm import tqdm
 
+from ..errors import InputError
 from ..io import write_npz
 from ..robot.model import RobotModel
 from .inverse_dynamics import DynamicsOptions, InverseDynamics
@@ -49,18 +50,44 @@ class Motion:
     hqp_failures: int = 0
     step_times: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
+    robot: str = ""
+
+    _ARRAYS = ("t", "q", "v", "a", "tau", "contact_frames", "contact_vertices", "f_vertices", "contact_active",
+               "zmp", "com", "joint_names")
+
     def save(self, path) -> None:
         write_npz(Path(path), t=self.t, q=self.q, v=self.v, a=self.a, tau=self.tau,
                   contact_frames=np.array(self.contact_frames), contact_vertices=self.contact_vertices,
                   f_vertices=self.f_vertices, contact_active=self.contact_active, zmp=self.zmp, com=self.com,
-                  joint_names=np.array(self.joint_names))
+                  joint_names=np.array(self.joint_names), robot=np.array(self.robot))
 
     @classmethod
     def load(cls, path) -> "Motion":
-        with np.load(path) as z:
-            return cls(z["t"], z["q"], z["v"], z["a"], z["tau"], [str(s) for s in z["contact_frames"]],
-                       z["contact_vertices"], z["f_vertices"], z["contact_active"], z["zmp"], z["com"],
-                       [str(s) for s in z["joint_names"]])
+        """Read a motion.npz; a missing file, a missing array or a non-finite value is an InputError."""
+        path = Path(path)
+        try:
+            z = np.load(path)
+        except (OSError, ValueError) as e:
+            raise InputError(str(path), f"cannot read a motion.npz: {e}") from None
+        with z:
+            missing = [k for k in cls._ARRAYS if k not in z.files]
+            if missing:
+                raise InputError(str(path), f"not a motion.npz: missing {', '.join(missing)}")
+            arrays = {k: z[k] for k in cls._ARRAYS}
+            robot = str(z["robot"]) if "robot" in z.files else ""
+        for k, a in arrays.items():
+            if a.dtype.kind == "f" and not np.all(np.isfinite(a)):
+                raise InputError(f"{path}: {k}", "contains NaN or infinite values")
+        steps = len(arrays["t"])
+        for k in ("q", "v", "a", "tau", "f_vertices", "contact_active", "zmp", "com"):
+            if len(arrays[k]) != steps:
+                raise InputError(f"{path}: {k}", f"expected {steps} rows (one per instant of t), got {len(arrays[k])}")
+        if steps < 2:
+            raise InputError(f"{path}: t", "expected at least 2 instants")
+        return cls(arrays["t"], arrays["q"], arrays["v"], arrays["a"], arrays["tau"],
+                   [str(s) for s in arrays["contact_frames"]], arrays["contact_vertices"], arrays["f_vertices"],
+                   arrays["contact_active"], arrays["zmp"], arrays["com"], [str(s) for s in arrays["joint_names"]],
+                   robot=robot)
 
 
 def posture_target(reference: ReferenceTrajectory, v_indices: np.ndarray):
@@ -184,5 +211,5 @@ def run_inverse_dynamics(robot: RobotModel, reference: ReferenceTrajectory, stac
             raise DivergenceError(f"the motion diverged at t = {t:.3f} s (base height {q[2]:.2f} m, largest "
                                   f"speed {np.abs(v).max():.0f}): the stack could not keep the robot balanced")
     return Motion(np.arange(steps) * options.dt, out["q"], out["v"], out["a"], out["tau"], frames,
-                  np.array([c.vertices for c in robot.contacts]), f_vertices, active, out["zmp"], out["com"],
-                  robot.actuated_joint_names, failures, times)
+                  np.array([idyn.surfaces[f].vertices for f in frames]), f_vertices, active, out["zmp"], out["com"],
+                  robot.actuated_joint_names, failures, times, robot.name)

@@ -5,7 +5,7 @@ body names, centimetres, Y up, facing +Z, and a T-pose at frame 0 (the calibrati
 the CMU conversions. What it does (times in seconds, `duration` = 10 s by default):
 
 * knee bounce at 2.7 Hz (the paper's salient knee frequency) in two windows, 1-4 s and 6-9 s: the hips
-  drop by up to 5 cm while both feet stay planted (legs solved analytically);
+  drop by up to 2 cm while both feet stay planted (legs solved analytically);
 * a weight shift onto the right foot between 4 and 7 s (hips move 6 cm toward the right foot);
 * arm waves: the left arm sways at 0.8 Hz, the right arm goes up and down at 1 Hz (within Talos' joint speed limits);
 * a torso twist of ±20° at 0.5 Hz and a small head nod.
@@ -23,6 +23,9 @@ from scipy.spatial.transform import Rotation
 from .bvh import BvhJoint, write_bvh
 
 BOUNCE_HZ = 2.7
+# Peak-to-peak hip drop: 2 cm at 2.7 Hz keeps the vertical COM acceleration near 0.3 g, so the soles
+# stay loaded and inside the friction cones (5 cm unloaded them at each down-stroke).
+BOUNCE_DEPTH_CM = 2.0
 RIGHT_ARM_HZ = 1.0
 _POS = ["Xposition", "Yposition", "Zposition"]
 _ROT = ["Zrotation", "Yrotation", "Xrotation"]
@@ -102,7 +105,7 @@ def demo_dance_channels(fs: float = 200.0, duration: float = 10.0):
     shift = _window(t, 4.0, 7.0, ramp=0.6)
     hips = np.zeros((T, 3))
     hips[:, 0] = -6.0 * shift                                     # toward the right foot (-X)
-    hips[:, 1] = _STAND_HIPS - 5.0 * bounce * 0.5 * (1 - np.cos(2 * np.pi * BOUNCE_HZ * t))
+    hips[:, 1] = _STAND_HIPS - BOUNCE_DEPTH_CM * bounce * 0.5 * (1 - np.cos(2 * np.pi * BOUNCE_HZ * t))
     hips[:, 2] = 1.0 * np.sin(2 * np.pi * 0.25 * t)
     values = np.zeros((T, sum(len(j.channels) for j in joints)))
     values[:, col["Hips"]:col["Hips"] + 3] = hips

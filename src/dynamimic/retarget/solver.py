@@ -19,6 +19,7 @@ import numpy as np
 import pinocchio as pin
 from tqdm import tqdm
 
+from ..errors import InputError
 from ..io import write_npz
 from ..mocap.bodies import BodyTrajectories
 from ..robot.model import RobotModel
@@ -45,9 +46,19 @@ class ReferenceMotion:
 
     @classmethod
     def load(cls, path) -> "ReferenceMotion":
-        with np.load(path) as z:
-            return cls(z["t"], z["q"], float(z["fs"]), [str(s) for s in z["joint_names"]], z["contact"],
-                       [str(s) for s in z["contact_frames"]])
+        """Read a reference.npz; a missing file or array, or a non-finite q, is an InputError."""
+        keys = ("t", "q", "fs", "joint_names", "contact", "contact_frames")
+        try:
+            with np.load(path) as z:
+                missing = [k for k in keys if k not in z.files]
+                if missing:
+                    raise InputError(str(path), f"not a reference.npz: missing {', '.join(missing)}")
+                t, q, fs, names, contact, frames = (z[k] for k in keys)
+        except (OSError, ValueError) as e:
+            raise InputError(str(path), f"cannot read a reference.npz: {e}") from None
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(t))):
+            raise InputError(f"{path}: q", "contains NaN or infinite values")
+        return cls(t, q, float(fs), [str(s) for s in names], contact, [str(s) for s in frames])
 
 
 class FrameIK:

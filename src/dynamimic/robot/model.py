@@ -64,6 +64,7 @@ class RobotModel:
     joint_groups: dict[str, list[str]]
     mocap_map: list[MocapLink]
     source: str
+    urdf_path: Path
 
     # ----- joints -----
     @property
@@ -209,4 +210,4 @@ def load_robot(name_or_path: str) -> RobotModel:
             raise InputError(f"{where}: mocap_map[{k}].parent", f"{link.parent!r} is not a mapped body")
         if link.contact is not None and link.contact not in {c.frame for c in contacts}:
             raise InputError(f"{where}: mocap_map[{k}].contact", f"{link.contact!r} is not a sole frame")
-    return RobotModel(spec.get("name", path.stem), model, q_ref, q_cal, contacts, friction, groups, links, where)
+    return RobotModel(spec.get("name", path.stem), model, q_ref, q_cal, contacts, friction, groups, links, where, urdf)
