@@ -10,6 +10,8 @@ import pytest
 import dynamimic.physics  # noqa: F401  (chooses MuJoCo's off-screen GL back end before mujoco is imported)
 
 REPO = Path(__file__).resolve().parents[1]
+# The retargeting cache of the test session lives in the session's temporary folder, never in ~/.cache.
+os.environ.setdefault("DYNAMIMIC_CACHE", str(Path(os.environ.get("TMPDIR", "/tmp")) / f"dynamimic-test-cache-{os.getpid()}"))
 MOCAP_DIR = REPO.parent / "shared" / "data" / "mocap"
 CMU_CLIPS = sorted(p.name for p in MOCAP_DIR.glob("*.bvh")) if MOCAP_DIR.is_dir() else []
 

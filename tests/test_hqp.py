@@ -220,3 +220,24 @@ def test_working_set_screening_gives_the_full_hierarchys_answer():
                 continue
             scale = 1.0 + full.slack_norms.max(initial=0.0)
             np.testing.assert_allclose(fast.slack_norms, full.slack_norms, atol=MIXED_REL_TOL * scale)
+
+
+def test_damped_level_is_damped_least_squares_in_the_free_space():
+    """Level.damping λ: the level minimises ‖A x − b‖² + λ²‖Δx‖² over what the levels above leave
+    free (closed form through the nullspace basis), and holds its rows at the values reached."""
+    rng = np.random.default_rng(5)
+    n = 9
+    top = Level.equality(rng.normal(size=(3, n)), rng.normal(size=3), "top")
+    A = rng.normal(size=(4, n))
+    A[3] = A[2] + 1e-3 * rng.normal(size=n)   # nearly dependent rows: a small singular value
+    b = rng.normal(size=4)
+    lam = 0.1
+    sol = solve([top, Level.equality(A, b, "damped", damping=lam), Level.equality(np.eye(n), np.zeros(n), "rest")], n)
+    x_top = np.linalg.lstsq(top.A, top.lb, rcond=None)[0]
+    Z = np.linalg.svd(top.A)[2][3:].T
+    C = A @ Z
+    z = np.linalg.solve(C.T @ C + lam**2 * np.eye(Z.shape[1]), C.T @ (b - A @ x_top))
+    assert np.allclose(A @ sol.x, A @ (x_top + Z @ z), atol=1e-9)
+    assert np.allclose(top.A @ sol.x, top.lb, atol=1e-9)
+    exact = solve([top, Level.equality(A, b, "exact"), Level.equality(np.eye(n), np.zeros(n), "rest")], n)
+    assert np.linalg.norm(sol.x) < 0.1 * np.linalg.norm(exact.x)   # the near-singular direction is not bought

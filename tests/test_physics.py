@@ -17,6 +17,7 @@ from dynamimic.physics.mujoco_model import build_simulation, mass_matrix
 from dynamimic.physics.replay import replay, replay_metrics
 from dynamimic.physics.validate import validate
 
+from conftest import CMU_CLIPS, MOCAP_DIR, require_shared_data
 from test_dynamics import standing_reference
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -191,3 +192,21 @@ def test_video_renders_or_says_why(tmp_path, talos, posture_motion):
     frames = imageio_ffmpeg.read_frames(str(path))
     meta = next(frames)
     assert meta["size"] == (160, 128) and sum(1 for _ in frames) == 6
+
+
+@pytest.mark.parametrize("clip", CMU_CLIPS or ["(no clips)"])
+def test_kinematic_validation_runs_on_the_shared_clips(clip, talos):
+    """Each shared clip's q* replayed by the servos alone writes every field (which clips stay up is a
+    figure for the notes, not a test)."""
+    require_shared_data()
+    from dynamimic.control import ReferenceTrajectory
+    from dynamimic.mocap import load_mocap
+    from dynamimic.physics.validate import validate_kinematic
+    from dynamimic.retarget.cache import cached_retarget
+
+    path = MOCAP_DIR / clip
+    reference, _, _ = cached_retarget(load_mocap(path), talos, path, None)
+    m = validate_kinematic(talos, ReferenceTrajectory(reference, talos), duration=1.0)
+    assert set(m) >= VALIDATION_FIELDS
+    assert m["simulated_s"] > 0 and np.isfinite(m["tracking_rms_rad"]) and np.isfinite(m["max_foot_slip_m"])
+    assert m["fell"] == (m["fall_time_s"] is not None)

@@ -39,23 +39,12 @@ def cmd_retarget(args) -> None:
     print(f"wrote {Path(args.output) / 'reference.npz'} and {Path(args.output) / 'retarget.json'}")
 
 
-def _dynamics(reference_motion, robot_name: str, out: Path, options, duration: float | None, posture_kp: float,
-              feedforward: bool) -> dict:
-    """Inverse dynamics on the reference, then its MuJoCo validation: writes DIR/motion.npz and returns
-    {"dynamics": ..., "validation": ...}."""
-    from .analysis import dynamics_metrics
-    from .control import ReferenceTrajectory, default_stack, run_inverse_dynamics
-    from .physics.validate import validate
-    from .robot import load_robot
-
-    robot = load_robot(robot_name)
-    reference = ReferenceTrajectory(reference_motion, robot)
-    stack = default_stack(robot, reference, posture_kp=posture_kp, feedforward=feedforward)
-    motion = run_inverse_dynamics(robot, reference, stack, options, duration, progress=True)
-    metrics = dynamics_metrics(motion, robot, reference, motion.step_times, options.dt)
-    validation, _ = validate(robot, motion, reference)
-    motion.save(out / "motion.npz")
-    return {"dynamics": metrics, "validation": validation}
+def _dynamics_summary(m: dict) -> str:
+    return (f"{m['steps']} steps of {m['dt'] * 1e3:g} ms, {m['step_time_us_median']:.0f} us/step (real-time x"
+            f"{m['realtime_factor']:.2f}); dynamics residual {m['max_dynamics_residual']:.1e} N.m, min normal force "
+            f"{m['min_normal_force']:.1e} N, contact drift {m['max_contact_drift_m'] * 1e3:.2f} mm, ZMP margin "
+            f"{m['min_zmp_margin_m'] * 1e3:.1f} mm, posture rms {m['posture_rms_rad']:.3f} rad, "
+            f"HQP failures {m['hqp_failures']}")
 
 
 def _validation_summary(validation: dict) -> str:
@@ -68,48 +57,64 @@ def _validation_summary(validation: dict) -> str:
     return "\n".join(lines)
 
 
-def _dynamics_summary(m: dict) -> str:
-    return (f"{m['steps']} steps of {m['dt'] * 1e3:g} ms, {m['step_time_us_median']:.0f} us/step (real-time x"
-            f"{m['realtime_factor']:.2f}); dynamics residual {m['max_dynamics_residual']:.1e} N.m, min normal force "
-            f"{m['min_normal_force']:.1e} N, contact drift {m['max_contact_drift_m'] * 1e3:.2f} mm, ZMP margin "
-            f"{m['min_zmp_margin_m'] * 1e3:.1f} mm, posture rms {m['posture_rms_rad']:.3f} rad, "
-            f"HQP failures {m['hqp_failures']}")
+def _scenario_from_options(args):
+    """`run --mocap CLIP` with options: a scenario without edits, built in memory."""
+    from .scenario.schema import DynamicsSpec, LoadedScenario, PostureSpec, RetargetSpec, Scenario, StackSpec
+
+    clip = Path(args.mocap).resolve()
+    spec = Scenario(mocap=str(clip), robot=args.robot,
+                    retarget=RetargetSpec(bvh_scale=args.bvh_scale),
+                    dynamics=DynamicsSpec(dt=args.dt, friction=not args.no_friction,
+                                          torque_limits=not args.no_torque_limits,
+                                          joint_limits=not args.no_joint_limits, feedforward=args.feedforward),
+                    stack=StackSpec(posture=PostureSpec(kp=args.posture_kp)))
+    return LoadedScenario(spec, Path(f"--mocap {clip.name}"), {})
 
 
-def _options(args):
-    from .control import DynamicsOptions
+def _run_scenario(loaded, out: Path, duration: float | None) -> None:
+    from .scenario.run import execute, measure, write_outputs
 
-    return DynamicsOptions(dt=args.dt, friction=not args.no_friction, torque_limits=not args.no_torque_limits,
-                           joint_limits=not args.no_joint_limits)
-
-
-def _run_pipeline(clip: Path, args, out: Path) -> None:
-    from .io import write_json
-
-    reference, report = _retarget(clip, args.robot, out, getattr(args, "bvh_scale", None))
-    print(_summary(report))
-    metrics = _dynamics(reference, args.robot, out, _options(args), args.duration, args.posture_kp, args.feedforward)
+    run = execute(loaded, duration, progress=True)   # validates every input before computing
+    cached = " (retargeting from the cache)" if run.retarget_report.get("cached") else ""
+    print(_summary(run.retarget_report) + cached)
+    metrics = measure(run, loaded.spec.dynamics.dt)
     print(_dynamics_summary(metrics["dynamics"]))
+    for edit in run.edits:
+        windows = ", ".join(f"[{a:.2f}, {b:.2f}]" for a, b in edit["windows"])
+        freq = f" at {', '.join(f'{f:.2f}' for f in edit['frequency_hz'])} Hz" if edit.get("frequency_hz") else ""
+        print(f"edit {edit['name']!r}: {windows} s{freq}")
     print(_validation_summary(metrics["validation"]))
-    write_json(out / "metrics.json", {"retarget": report, **metrics})
-    print(f"wrote {out / 'reference.npz'}, {out / 'motion.npz'} and {out / 'metrics.json'}")
+    written = write_outputs(run, out)
+    print(f"wrote {', '.join(p.name for p in written if p.parent == out)} and plots/ in {out}")
 
 
 def cmd_run(args) -> None:
-    clip = Path(args.mocap)
-    if not clip.is_file():
-        raise InputError(str(clip), "mocap file not found")
-    _run_pipeline(clip, args, Path(args.output))
+    from .scenario import read_scenario
+
+    if (args.scenario is None) == (args.mocap is None):
+        raise InputError("run", "give a scenario file (dynamimic run SCENARIO.yaml) or --mocap CLIP, not both")
+    if args.scenario is not None:
+        loaded = read_scenario(Path(args.scenario))
+    else:
+        if not Path(args.mocap).is_file():
+            raise InputError(str(args.mocap), "mocap file not found")
+        loaded = _scenario_from_options(args)
+    _run_scenario(loaded, Path(args.output), args.duration)
 
 
 def cmd_demo(args) -> None:
+    from importlib.resources import files
+
     from .mocap.demo import write_demo_dance
+    from .scenario import read_scenario
 
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
     clip = write_demo_dance(out / "demo_dance.bvh")
-    print(f"wrote the demo dance {clip}")
-    _run_pipeline(clip, args, out)
+    scenario = out / "scenario.yaml"
+    scenario.write_text(files("dynamimic.scenario").joinpath("demo.yaml").read_text())
+    print(f"wrote the demo dance {clip} and its scenario {scenario} (edit it and `dynamimic run` it)")
+    _run_scenario(read_scenario(scenario), out, args.duration)
 
 
 def _saved_motion(motion_path: str, robot_name: str | None):
@@ -152,10 +157,32 @@ def cmd_video(args) -> None:
     print(f"wrote {out}")
 
 
+def cmd_analyze(args) -> None:
+    """The paper's analysis on a run folder: oscillation windows and salient frequencies of q*, where
+    the PD filtered them, the single-foot ZMP intervals; analysis.json and a scalogram per joint."""
+    from .io import write_json
+    from .report.analysis import analyze_folder
+
+    folder = Path(args.folder)
+    result, written = analyze_folder(folder, args.joint, args.robot)
+    for joint, windows in result["oscillations"].items():
+        for o in windows:
+            print(f"{joint}: oscillates in [{o['start']:.2f}, {o['end']:.2f}] s, salient scale a = {o['scale']:.1f}, "
+                  f"f = {o['frequency']:.2f} Hz, amplitude {o['amplitude']:.3f} rad")
+    for r in result["pd_filtering"]:
+        print(f"filtered by the PD: {r['joint']} keeps {r['ratio']:.0%} of its {r['frequency_hz']:.2f} Hz oscillation "
+              f"in [{r['window'][0]:.2f}, {r['window'][1]:.2f}] s; suggested edit: {r['suggestion']}")
+    for i in result["single_foot_zmp"]:
+        print(f"ZMP in {i['foot']} alone: [{i['start']:.2f}, {i['end']:.2f}] s")
+    write_json(folder / "analysis.json", result)
+    print(f"wrote {folder / 'analysis.json'} and {', '.join(str(p) for p in written)}")
+
+
 def _dynamics_arguments(p) -> None:
     p.add_argument("--robot", default="talos")
     p.add_argument("--dt", type=float, default=1e-3, help="control period, s (default 0.001)")
-    p.add_argument("--duration", type=float, default=None, help="simulate only the first seconds")
+    p.add_argument("--duration", type=float, default=None,
+                   help="simulate only the first seconds (also with a scenario file)")
     p.add_argument("--posture-kp", type=float, default=100.0, help="posture gain λp, 1/s² (λv = 2√λp)")
     p.add_argument("--feedforward", action="store_true", help="add q̈* to the posture PD (eq. 17 has none)")
     p.add_argument("--no-friction", action="store_true", help="leave tangential forces free, as the paper")
@@ -173,16 +200,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--bvh-scale", type=float, default=None,
                    help="metres per BVH unit (default: guessed; CMU units for cgspeed skeletons)")
     p.set_defaults(func=cmd_retarget)
-    p = sub.add_parser("run", help="mocap clip -> retargeting -> inverse dynamics at 1 kHz (paper §II-V)")
-    p.add_argument("--mocap", required=True, help="a .bvh file or a 6D-body .csv file")
+    p = sub.add_parser("run", help="a scenario file, or a mocap clip with the default stack: retargeting, "
+                                   "inverse dynamics at 1 kHz, MuJoCo check, report (paper §II-VI)")
+    p.add_argument("scenario", nargs="?", default=None, help="a scenario YAML file (see the README)")
+    p.add_argument("--mocap", default=None, help="a .bvh or 6D-body .csv clip, run with the default stack")
     p.add_argument("-o", "--output", required=True, help="output folder")
     p.add_argument("--bvh-scale", type=float, default=None, help="metres per BVH unit (default: guessed)")
     _dynamics_arguments(p)
     p.set_defaults(func=cmd_run)
-    p = sub.add_parser("demo", help="generate the embedded demo dance and run the pipeline on it")
+    p = sub.add_parser("demo", help="the embedded demo dance with the paper's three edits")
     p.add_argument("-o", "--output", default="out/demo", help="output folder (default out/demo)")
-    _dynamics_arguments(p)
+    p.add_argument("--duration", type=float, default=None, help="simulate only the first seconds")
     p.set_defaults(func=cmd_demo)
+    p = sub.add_parser("analyze", help="frequency, PD-filtering and ZMP analysis of a run folder (paper §VI)")
+    p.add_argument("folder", help="a folder written by run or demo (reference.npz, motion.npz)")
+    p.add_argument("--joint", action="append", default=None,
+                   help="joint(s) to draw a scalogram of (default: those that oscillate)")
+    p.add_argument("--robot", default=None, help="default: the robot named in motion.npz")
+    p.set_defaults(func=cmd_analyze)
     p = sub.add_parser("validate", help="replay DIR/motion.npz in MuJoCo; writes DIR/validation.json")
     p.add_argument("motion", help="a motion.npz written by run or demo")
     p.add_argument("--robot", default=None, help="default: the robot named in motion.npz")

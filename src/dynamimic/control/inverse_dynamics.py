@@ -35,9 +35,19 @@ class DynamicsOptions:
     # The motion plans with this share of each limit: the rest is the joint servos' headroom to correct
     # tracking errors on the robot (a motion planned at 100 % leaves a saturated servo no authority).
     torque_margin: float = 0.9
+    # The friction pyramid is planned with this share of μ, for the same reason: the least-norm force
+    # distribution gives every vertex the same tangential force whatever its load, which puts a lightly
+    # loaded sole at the edge of its cone, where the real floor lets it slip (in MuJoCo: 3 cm on the
+    # demo's edits with the full μ, under 1 cm with 0.75 μ).
+    friction_margin: float = 0.7
     # m: the vertex forces act on the sole rectangle shrunk by this much on each side, so the centre of
     # pressure of each foot stays this far inside the real sole (at the edge, any error tips the foot).
     sole_margin: float = 0.02
+    # Damped least squares on the task levels (hqp.Level.damping): an edit whose rows the levels
+    # above leave nearly singular (a knee's x under the balance task, reachable only by swinging the
+    # light arms to keep the COM) would otherwise ask for hundreds of rad/s². Well-conditioned rows
+    # (singular values near 1: postures, hands) change by (λ/σ)² ≈ 0.1 %.
+    task_damping: float = 0.03
     joint_limits: bool = True      # position (look-ahead `limit_horizon`) and velocity limits on q̈
     limit_horizon: float = 0.05    # s: q + q̇ h + ½ q̈ h² stays within the position limits
     contact_kp: float = 100.0      # contact drift stabilisation, 1/s² (0: the paper's exact eq. 2)
@@ -102,7 +112,7 @@ class InverseDynamics:
             if on and schedule.frame not in self.active:
                 surface = self.surfaces[schedule.frame]
                 anchor = pin.SE3(self.data.oMf[surface.frame_id])
-                friction = self.robot.friction if self.options.friction else None
+                friction = self.robot.friction * self.options.friction_margin if self.options.friction else None
                 self.active[schedule.frame] = SoleContact(surface, anchor, friction, self.options.contact_kp)
             elif not on:
                 self.active.pop(schedule.frame, None)
@@ -171,7 +181,8 @@ class InverseDynamics:
             rows = [task.rows(state.t, state) for task in tasks]
             A = np.zeros((sum(J.shape[0] for J, _ in rows), n))
             A[:, :nv] = np.vstack([J for J, _ in rows])
-            levels.append(Level.equality(A, np.concatenate([r for _, r in rows]), "+".join(t.name for t in tasks)))
+            levels.append(Level.equality(A, np.concatenate([r for _, r in rows]), "+".join(t.name for t in tasks),
+                                         self.options.task_damping))
         # Lowest level: where the tasks leave the motion free, the robot does not accelerate. Without it
         # the least-norm tie-break would trade ‖f‖ for ‖q̈‖ and let a task-free robot sag.
         rest = np.zeros((nv, n))

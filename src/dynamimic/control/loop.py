@@ -96,37 +96,46 @@ def posture_target(reference: ReferenceTrajectory, v_indices: np.ndarray):
 
 
 def default_stack(robot: RobotModel, reference: ReferenceTrajectory, posture_kp: float = 100.0,
-                  swing_kp: float = 400.0, balance_kp: float = 100.0, feedforward: bool = False) -> Stack:
+                  swing_kp: float = 400.0, balance_kp: float = 100.0, feedforward: bool = False,
+                  posture_priority: float = POSTURE_PRIORITY, balance_priority: float = BALANCE_PRIORITY,
+                  swing_priority: float = SWING_FOOT_PRIORITY,
+                  groups: dict[str, tuple[float | None, float | None]] | None = None) -> Stack:
     """Posture on every joint group (one level), contacts from the retargeting's phases; above the
     posture, a balance task (the centre of mass follows the reference's, so that the weight moves onto a
-    stance foot as the human's did and the body keeps its height) and, for each sole whose contact is off, an operational task
-    tracking its reference x_o(t). `balance_kp = 0` leaves the balance task out (the paper's stack)."""
-    ref = reference.reference
-    schedules = [ContactSchedule.from_phases(c.frame, reference.t, ref.contact[:, ref.contact_frames.index(c.frame)])
-                 for c in robot.contacts]
+    stance foot as the human's did and the body keeps its height) and, for each sole whose contact is
+    off, an operational task tracking its reference x_o(t). `balance_kp = 0` leaves the balance task
+    out (the paper's stack). `groups` overrides (priority, kp) of some groups' posture (None: keep)."""
+    schedules = contact_schedules(robot, reference)
     stack = Stack(schedules)
     for group in robot.joint_groups:
         idx = robot.group_v_indices(group)
-        stack.add(PostureTask(f"posture:{group}", idx, posture_target(reference, idx), posture_kp, feedforward),
-                  POSTURE_PRIORITY)
+        priority, kp = (groups or {}).get(group, (None, None))
+        stack.add(PostureTask(f"posture:{group}", idx, posture_target(reference, idx), kp or posture_kp, feedforward),
+                  posture_priority if priority is None else priority)
     if balance_kp > 0:
         # The COM follows the reference's, its height shifted by what putting the soles on the floor
         # moved the start (the retargeting's floor is a median; the shift is a few cm at most).
-        dz = start_configuration(robot, reference, stack)[2] - reference.configuration(0.0)[2]
-        shift = np.array([0.0, 0.0, dz])
+        shift = np.array([0.0, 0.0, floor_shift(robot, reference, stack)])
 
         def balance_target(t):
             c, cd, cdd = reference.com_state(t)
             return c + shift, cd, cdd
 
-        stack.add(ComTask("balance:com", [1, 1, 1], balance_target, balance_kp), BALANCE_PRIORITY)
+        stack.add(ComTask("balance:com", [1, 1, 1], balance_target, balance_kp), balance_priority)
     for schedule in schedules:
-        add_swing_task(stack, robot, reference, schedule, swing_kp)
+        add_swing_task(stack, robot, reference, schedule, swing_kp, swing_priority)
     return stack
 
 
+def contact_schedules(robot: RobotModel, reference: ReferenceTrajectory) -> list[ContactSchedule]:
+    """One schedule per sole, from the retargeting's contact phases."""
+    ref = reference.reference
+    return [ContactSchedule.from_phases(c.frame, reference.t, ref.contact[:, ref.contact_frames.index(c.frame)])
+            for c in robot.contacts]
+
+
 def add_swing_task(stack: Stack, robot: RobotModel, reference: ReferenceTrajectory, schedule: ContactSchedule,
-                   kp: float = 400.0) -> None:
+                   kp: float = 400.0, priority: float = SWING_FOOT_PRIORITY) -> None:
     """Track the sole's reference trajectory (6D) while its contact is off."""
     frame_id = robot.frame_id(schedule.frame)
     off = _complement(schedule.windows, reference.duration)
@@ -134,7 +143,7 @@ def add_swing_task(stack: Stack, robot: RobotModel, reference: ReferenceTrajecto
         task = OperationalTask(f"swing:{schedule.frame}", frame_id, [1] * 6,
                                lambda t: reference.frame_state(frame_id, t), kp)
         stack.tasks = [e for e in stack.tasks if e.task.name != task.name]
-        stack.add(task, SWING_FOOT_PRIORITY, off)
+        stack.add(task, priority, off)
 
 
 def _complement(windows: list[Window], duration: float) -> list[Window]:
@@ -146,6 +155,12 @@ def _complement(windows: list[Window], duration: float) -> list[Window]:
     if start < duration:
         out.append(Window(start, np.inf))
     return out
+
+
+def floor_shift(robot: RobotModel, reference: ReferenceTrajectory, stack: Stack) -> float:
+    """How far (z, m) the start moved the reference to put the soles on the floor: world targets taken
+    from the reference (COM, x_o of an edit) are shifted by as much."""
+    return float(start_configuration(robot, reference, stack)[2] - reference.configuration(0.0)[2])
 
 
 def start_configuration(robot: RobotModel, reference: ReferenceTrajectory, stack: Stack) -> np.ndarray:

@@ -99,11 +99,13 @@ def _rank(s: np.ndarray) -> int:
     return int(np.sum(s > _RANK_TOL * max(1.0, s[0] if s.size else 0.0)))
 
 
-def _least_squares(C: np.ndarray, d: np.ndarray):
-    """Least-norm least-squares solution of C z ≈ d, and a basis of the nullspace of C (one SVD)."""
+def _least_squares(C: np.ndarray, d: np.ndarray, damping: float = 0.0):
+    """Least-norm least-squares solution of C z ≈ d (damped: min ‖C z − d‖² + λ²‖z‖²), and a basis
+    of the nullspace of C (one SVD)."""
     U, s, Vt = np.linalg.svd(C, full_matrices=True)
     r = _rank(s)
-    return Vt[:r].T @ ((U[:, :r].T @ d) / s[:r]), Vt[r:].T
+    gain = s[:r] / (s[:r] ** 2 + damping ** 2)
+    return Vt[:r].T @ ((U[:, :r].T @ d) * gain), Vt[r:].T
 
 
 def _level_qp(space: _Subspace, level: Level):
@@ -128,7 +130,7 @@ def _level_qp(space: _Subspace, level: Level):
     sense = np.where(lo == hi, 5, 0).astype(np.intc)
     Aqp = np.vstack(rows)
     for eps in _EPS_LADDER:  # daqp can report a degenerate problem infeasible when ε is tiny
-        H[np.arange(r), np.arange(r)] = eps
+        H[np.arange(r), np.arange(r)] = max(eps, level.damping ** 2)
         y, _, exitflag, _ = daqp.solve(H, np.zeros(r + m), Aqp, hi, lo, sense, primal_tol=1e-10)
         if exitflag >= 1 and _within(Aqp @ y, lo, hi):
             return y[:r], exitflag
@@ -187,7 +189,7 @@ def solve(levels: list[Level], n: int | None = None) -> Solution:
                     try_merge = False
                     continue
             try_merge = False
-            z, nullspace = _least_squares(C, level.lb - level.A @ space.x0)
+            z, nullspace = _least_squares(C, level.lb - level.A @ space.x0, level.damping)
             x_try = space.x0 + space.Z @ z
             if space.held_satisfied(x_try):
                 space.x0 = x_try
@@ -219,7 +221,7 @@ def _equality_run(levels: list[Level], k: int) -> list[Level]:
     """The consecutive all-equality levels starting at k."""
     run = []
     for level in levels[k:]:
-        if level.rows == 0 or not level.is_equality.all():
+        if level.rows == 0 or not level.is_equality.all() or level.damping > 0:
             break
         run.append(level)
     return run

@@ -19,12 +19,19 @@ class HqpInputError(ValueError):
 
 @dataclass
 class Level:
-    """Rows lb <= A x <= ub of one priority level (lb == ub: equality; ±inf: one-sided)."""
+    """Rows lb <= A x <= ub of one priority level (lb == ub: equality; ±inf: one-sided).
+
+    `damping` λ > 0 makes the level a damped least-squares one: it minimises ‖w‖² + λ²‖Δx‖² over what
+    the levels above leave free, so a direction that moves its rows only a little (a small singular
+    value, near a singularity) is not bought with a huge Δx. λ = 0 (default) is the exact cascade; the
+    reference solver only knows that one.
+    """
 
     A: np.ndarray
     lb: np.ndarray
     ub: np.ndarray
     name: str = ""
+    damping: float = 0.0
 
     def __post_init__(self):
         self.A = np.asarray(self.A, dtype=float)
@@ -56,12 +63,13 @@ class Level:
         """The level restricted to some rows (no re-validation: the rows were checked)."""
         sub = object.__new__(Level)
         sub.A, sub.lb, sub.ub, sub.name = self.A[rows], self.lb[rows], self.ub[rows], self.name
+        sub.damping = self.damping
         return sub
 
     @classmethod
-    def equality(cls, A, b, name: str = "") -> "Level":
+    def equality(cls, A, b, name: str = "", damping: float = 0.0) -> "Level":
         b = np.asarray(b, dtype=float)
-        return cls(A, b, b.copy(), name)
+        return cls(A, b, b.copy(), name, damping)
 
     @property
     def rows(self) -> int:

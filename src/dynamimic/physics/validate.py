@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..control.loop import contact_schedules, start_configuration
 from ..control.reference import ReferenceTrajectory
+from ..control.stack import Stack
 from ..robot.model import RobotModel
 from .mujoco_model import build_simulation
 from .replay import Replay, ServoGains, replay, replay_metrics
@@ -34,3 +36,21 @@ def validate(robot: RobotModel, motion, reference: ReferenceTrajectory | None = 
         replays[name] = result
         metrics[name] = replay_metrics(result, q, motion.contact_active, sim.torque_limit)
     return metrics, replays
+
+
+def validate_kinematic(robot: RobotModel, reference: ReferenceTrajectory, dt: float = 1e-3,
+                       duration: float | None = None, gains: ServoGains = ServoGains()) -> dict:
+    """The kinematic reference alone, without any inverse dynamics (for a clip whose dynamic run
+    failed, or before running one): from rest in the first reference configuration with the soles in
+    contact on the floor, the servos track q*(t); contacts from the retargeting's phases."""
+    duration = reference.duration if duration is None else min(duration, reference.duration)
+    t = np.arange(int(round(duration / dt)) + 1) * dt
+    schedules = contact_schedules(robot, reference)
+    q0 = start_configuration(robot, reference, Stack(schedules))
+    q, v = np.tile(q0, (len(t), 1)), np.zeros((len(t), robot.nv))
+    for k, tk in enumerate(t):
+        q[k, 7:], v[k, 6:], _ = reference.joints(float(tk))
+    active = np.array([[s.active(float(tk)) for s in schedules] for tk in t])
+    sim = build_simulation(robot, dt)
+    result = replay(sim, t, q, v, None, gains, q_start=q0, v_start=np.zeros(robot.nv))
+    return replay_metrics(result, q, active, sim.torque_limit)

@@ -1,0 +1,93 @@
+"""Motion edits (paper §IV-B, §IV-C, §VI): tasks added to a stack for a time window.
+
+* an operational edit: the frame follows x_n(t) = x_o(t) + x_m(t) on the selected axes, x_o from the
+  reference's forward kinematics (raised by the start's floor shift, as the balance target) and x_m faded in and out over `ramp` seconds at the window's ends
+  (a minimum-jerk envelope, so switching the edit on never makes the target's acceleration jump);
+* a foot slide: the foot's contact is removed in the window, a task holds its height at the floor and
+  its roll and pitch at zero (Sx = diag(0, 0, 1, 1, 1, 0)); one level below, a second task moves it by a
+  displacement in x-y (minimum jerk, at rest at both ends).
+
+An edit must be ranked above the posture task of the joints it moves, or the posture would win.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from ..robot.model import RobotModel
+from .reference import ReferenceTrajectory
+from .stack import Stack, Window
+from .loop import floor_shift
+from .tasks import OperationalTask, Trajectory, add, constant, keyframes
+
+AXES = ("x", "y", "z", "roll", "pitch", "yaw")
+
+
+def axes_mask(axes: Sequence[str]) -> np.ndarray:
+    return np.array([1.0 if a in axes else 0.0 for a in AXES])
+
+
+def envelope(window: Window, ramp: float) -> Trajectory:
+    """0 outside the window, 1 inside, minimum-jerk ramps of `ramp` s at both ends (scalar)."""
+    ramp = min(ramp, (window.end - window.start) / 2)
+    times = [window.start, window.start + ramp, window.end - ramp, window.end]
+    if ramp <= 0:
+        return lambda t: (float(window.contains(t)), 0.0, 0.0)
+    return keyframes(times, [[0.0], [1.0], [1.0], [0.0]])
+
+
+def faded(offset: Trajectory, window: Window, ramp: float) -> Trajectory:
+    """offset(t) · envelope(t), with the product rule for the derivatives."""
+    env = envelope(window, ramp)
+
+    def trajectory(t):
+        x, xd, xdd = offset(t)
+        e, ed, edd = (np.asarray(v, dtype=float).reshape(-1)[0] for v in env(t))
+        return x * e, xd * e + x * ed, xdd * e + 2 * xd * ed + x * edd
+
+    return trajectory
+
+
+def scatter(axes: Sequence[str], trajectory: Trajectory) -> Trajectory:
+    """A trajectory on some of the six axes, written into a 6-vector (zeros elsewhere)."""
+    rows = [AXES.index(a) for a in axes]
+
+    def full(t):
+        out = []
+        for part in trajectory(t):
+            v = np.zeros(6)
+            v[rows] = part
+            out.append(v)
+        return tuple(out)
+
+    return full
+
+
+def add_operational_edit(stack: Stack, robot: RobotModel, reference: ReferenceTrajectory, name: str, frame: str,
+                         axes: Sequence[str], offsets: Sequence[tuple[Window, Trajectory]], priority: float,
+                         kp: float = 100.0, ramp: float = 0.3) -> None:
+    """x_n = x_o + Σ faded offsets, tracked on `axes` of `frame` during the windows of `offsets`."""
+    frame_id = robot.frame_id(frame)
+    x_m = [scatter(axes, faded(offset, window, ramp)) for window, offset in offsets]
+    lift = constant(np.r_[0.0, 0.0, floor_shift(robot, reference, stack), 0.0, 0.0, 0.0])
+    target = add(lambda t: reference.frame_state(frame_id, t), lift, *x_m)
+    stack.add(OperationalTask(name, frame_id, axes_mask(axes), target, kp), priority, [w for w, _ in offsets])
+
+
+def add_slide(stack: Stack, robot: RobotModel, reference: ReferenceTrajectory, name: str, foot: str, window: Window,
+              displacement_xy: Sequence[float], priority: float, kp: float = 400.0, hold: float = 0.2) -> None:
+    """§IV-C: the contact of `foot` is removed in `window`; `priority` holds z = 0, roll = pitch = 0,
+    `priority + 1` moves x-y by `displacement_xy` between `hold` s after the start and before the end."""
+    frame_id = robot.frame_id(foot)
+    stack.replace_schedule(stack.schedule(foot).without(window))
+    flat = OperationalTask(f"{name}:flat", frame_id, axes_mask(("z", "roll", "pitch")),
+                           lambda t: (np.zeros(6), np.zeros(6), np.zeros(6)), kp)
+    stack.add(flat, priority, [window])
+    hold = min(hold, (window.end - window.start) / 3)
+    d = np.r_[displacement_xy, 0.0, 0.0, 0.0, 0.0]
+    push = add(lambda t: reference.frame_state(frame_id, t),
+               keyframes([window.start + hold, window.end - hold], [np.zeros(6), d]))
+    stack.add(OperationalTask(f"{name}:move", frame_id, axes_mask(("x", "y", "yaw")), push, kp / 4), priority + 1,
+              [window])

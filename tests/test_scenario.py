@@ -1,0 +1,208 @@
+"""Scenario files: validation with file, line and key; the README and examples/ run; the demo's edits
+do what they say, measured on two real runs; the report and the retargeting cache."""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from dynamimic.cli import main
+from dynamimic.control.loop import Motion
+
+from conftest import REPO, require_shared_data
+from test_dynamics import check_physics
+
+DEMO_SCENARIO = REPO / "src" / "dynamimic" / "scenario" / "demo.yaml"
+
+
+def readme_scenario() -> str:
+    """The complete example of the README's scenario section (the one ```yaml block)."""
+    blocks = re.findall(r"```yaml\n(.*?)```", (REPO / "README.md").read_text(), flags=re.S)
+    assert len(blocks) == 1, "the README should hold exactly one ```yaml scenario example"
+    return blocks[0]
+
+
+@pytest.fixture(scope="module")
+def demo_folder(tmp_path_factory, demo_bvh):
+    """A folder with the demo dance and room for scenarios that use it."""
+    folder = tmp_path_factory.mktemp("scenarios")
+    shutil.copy(demo_bvh, folder / "demo_dance.bvh")
+    return folder
+
+
+# ----- validation -----
+
+def write(folder: Path, name: str, text: str) -> Path:
+    path = folder / name
+    path.write_text(text)
+    return path
+
+
+INVALID = [
+    ("unknown key", "dynamics:\n  dt: 0.001\n  stifness: 3\n", 4, "dynamics.stifness", "unknown key"),
+    ("frame", "edits:\n  - task: operational\n    name: e\n    frame: arm_right_9_link\n    axes: [z]\n"
+              "    window: [1, 2]\n    priority: 80\n    offset: {kind: constant, value: [0.1]}\n",
+     5, "edits[0].frame", "not a frame of talos"),
+    ("joint", "edits:\n  - task: operational\n    name: e\n    frame: leg_right_4_link\n    axes: [x]\n"
+              "    window: auto\n    oscillation_of: knee\n    priority: 80\n"
+              "    offset: {kind: sinusoid, amplitude: [0.01], frequency: auto}\n",
+     8, "edits[0].oscillation_of", "not a joint of talos"),
+    ("window outside the clip", "edits:\n  - task: slide\n    name: s\n    foot: left_sole_link\n"
+                                "    window: [8.0, 12.0]\n    priority: 20\n", 6, "edits[0].window", "inside the clip"),
+    ("priority below the posture", "edits:\n  - task: operational\n    name: e\n    frame: arm_right_7_link\n"
+                                   "    axes: [z]\n    window: [1, 2]\n    priority: 120\n"
+                                   "    offset: {kind: constant, value: [0.1]}\n",
+     8, "edits[0].priority", "must override"),
+    ("values per axis", "edits:\n  - task: operational\n    name: e\n    frame: arm_right_7_link\n"
+                        "    axes: [y, z]\n    window: [1, 2]\n    priority: 80\n"
+                        "    offset: {kind: constant, value: [0.1]}\n", 9, "edits[0].offset.value", "one value per axis"),
+    ("not a foot", "edits:\n  - task: slide\n    name: s\n    foot: arm_left_7_link\n    window: [1, 2]\n"
+                   "    priority: 20\n", 5, "edits[0].foot", "not a sole"),
+    ("bad type", "dynamics:\n  dt: fast\n", 3, "dynamics.dt", "valid number"),
+]
+
+
+@pytest.mark.parametrize("case,body,line,key,message", INVALID, ids=[c[0] for c in INVALID])
+def test_invalid_scenarios_name_file_line_and_key_and_write_nothing(demo_folder, tmp_path, capsys, case, body, line,
+                                                                     key, message):
+    path = write(demo_folder, f"bad_{case.replace(' ', '_')}.yaml", "mocap: demo_dance.bvh\n" + body)
+    out = tmp_path / "out"
+    assert main(["run", str(path), "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert f"{path}:{line}: {key}:" in err, err
+    assert message in err, err
+    assert not out.exists()
+
+
+def test_missing_mocap_and_broken_yaml(demo_folder, tmp_path, capsys):
+    path = write(demo_folder, "nomocap.yaml", "robot: talos\nmocap: nowhere.bvh\n")
+    assert main(["run", str(path), "-o", str(tmp_path / "o")]) == 2
+    assert f"{path}:2: mocap:" in capsys.readouterr().err
+    path = write(demo_folder, "broken.yaml", "mocap: demo_dance.bvh\nedits: [\n")
+    assert main(["run", str(path), "-o", str(tmp_path / "o")]) == 2
+    assert "not valid YAML" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
+# ----- the documented scenarios run -----
+
+def test_readme_scenario_loads_and_runs(demo_folder, tmp_path):
+    text = readme_scenario()
+    assert yaml.safe_load(text)["mocap"] == "demo_dance.bvh"
+    path = write(demo_folder, "readme.yaml", text)
+    out = tmp_path / "readme"
+    assert main(["run", str(path), "-o", str(out), "--duration", "1.2"]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["dynamics"]["steps"] == 1201
+    assert {"dynamics", "validation", "edits", "analysis", "retarget"} <= set(metrics)
+
+
+@pytest.mark.parametrize("example", sorted((REPO / "examples").glob("*.yaml")), ids=lambda p: p.name)
+def test_examples_load_and_run(example, tmp_path):
+    require_shared_data()
+    out = tmp_path / example.stem
+    assert main(["run", str(example), "-o", str(out), "--duration", "0.6"]) == 0
+    assert (out / "report.html").is_file() and (out / "motion.npz").is_file()
+
+
+def test_demo_scenario_is_the_readme_example():
+    """One way to do each thing: the README documents the scenario that `dynamimic demo` runs."""
+    assert yaml.safe_load(readme_scenario()) == yaml.safe_load(DEMO_SCENARIO.read_text())
+
+
+# ----- the demo: the paper's three edits, measured on real runs -----
+
+@pytest.fixture(scope="module")
+def demo_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo")
+    assert main(["demo", "-o", str(out)]) == 0
+    return out, json.loads((out / "metrics.json").read_text())
+
+
+def _edit(metrics, prefix):
+    return [e for e in metrics["edits"] if e["name"].startswith(prefix)]
+
+
+def test_demo_knee_edit_enhances_the_bounce_at_the_found_frequency(demo_run):
+    _, metrics = demo_run
+    knees = _edit(metrics, "knee bounce")
+    assert len(knees) == 2
+    for edit in knees:
+        assert all(f == pytest.approx(2.7, rel=0.05) for f in edit["frequency_hz"])   # found, not given
+        for window in edit["effect"]:
+            assert window["edited_amplitude"] > window["baseline_amplitude"] + 0.4 * window["requested"]
+            assert window["edited_joint_amplitude_rad"] > window["baseline_joint_amplitude_rad"]
+
+
+def test_demo_hand_edit_raises_the_peaks_by_about_the_offset(demo_run):
+    out, metrics = demo_run
+    (hand,) = _edit(metrics, "raise right hand")
+    (z,) = hand["effect"]
+    assert z["edited_peak_mean"] - z["reference_peak_mean"] == pytest.approx(0.10, abs=0.03)
+    assert z["edited_peak_mean"] > z["baseline_peak_mean"] + 0.07
+    assert metrics["dynamics"]["max_dynamics_residual"] < 1e-6
+    check_physics(Motion.load(out / "motion.npz"), _talos(), stride=97)
+
+
+def test_demo_slide_moves_the_left_foot_in_the_floor_plane_with_the_zmp_in_the_right_foot(demo_run):
+    _, metrics = demo_run
+    (slide,) = _edit(metrics, "slide left foot")
+    effect = slide["effect"]
+    assert np.hypot(*effect["displacement_m"][:2]) == pytest.approx(np.hypot(*slide["displacement"]), abs=0.01)
+    assert effect["max_height_change_m"] < 1e-3 and effect["max_tilt_rad"] < 5e-3
+    assert effect["min_zmp_margin_in_support_foot_m"] > -1e-6
+    # the window was found where the posture-only ZMP lies in the right foot alone
+    start, end = slide["windows"][0]
+    assert any(i["foot"] == "right_sole_link" and i["start"] <= start and end <= i["end"]
+               for i in metrics["analysis"]["single_foot_zmp"])
+
+
+def test_demo_passes_the_mujoco_check(demo_run):
+    _, metrics = demo_run
+    reshaped = metrics["validation"]["reshaped"]
+    assert not reshaped["fell"]
+    assert reshaped["max_foot_slip_m"] < 0.01
+    assert reshaped["max_torque_ratio"] <= 1.0
+    assert metrics["dynamics"]["hqp_failures"] == 0
+
+
+def test_demo_report_is_self_contained(demo_run):
+    out, _ = demo_run
+    page = (out / "report.html").read_text()
+    assert page.count("data:image/png;base64,") >= 6
+    assert "http://" not in page and "https://" not in page
+    assert not re.search(r"src=['\"](?!data:)", page)
+    for name in ("timeline", "scalogram", "edit_0", "zmp"):
+        assert (out / "plots" / f"{name}.png").stat().st_size > 10_000
+
+
+def test_editing_and_running_again_reuses_the_retargeting(demo_run, tmp_path, capsys):
+    out, _ = demo_run
+    scenario = out / "scenario.yaml"
+    edited = yaml.safe_load(scenario.read_text())
+    edited["edits"] = edited["edits"][2:3]   # keep the hand edit only
+    path = write(out, "edited.yaml", yaml.safe_dump(edited))
+    assert main(["run", str(path), "-o", str(tmp_path / "again"), "--duration", "0.3"]) == 0
+    assert "retargeting from the cache" in capsys.readouterr().out
+    assert json.loads((tmp_path / "again" / "retarget.json").read_text())["frames"] == 2000
+
+
+def test_analyze_command_on_the_demo(demo_run, capsys):
+    out, _ = demo_run
+    assert main(["analyze", str(out), "--joint", "leg_right_4_joint"]) == 0
+    text = capsys.readouterr().out
+    assert re.search(r"leg_right_4_joint: oscillates in \[0\.\d\d, 3\.\d\d\] s, salient scale a = 3\d", text)
+    result = json.loads((out / "analysis.json").read_text())
+    assert result["single_foot_zmp"] and (out / "plots" / "scalogram_leg_right_4_joint.png").is_file()
+
+
+def _talos():
+    from dynamimic.robot import load_robot
+
+    return load_robot("talos")
