@@ -13,10 +13,11 @@ from tqdm import tqdm
 from ..errors import InputError
 from ..io import write_npz
 from ..robot.model import RobotModel
+from .balance import BalanceTask
 from .inverse_dynamics import DynamicsOptions, InverseDynamics
 from .reference import ReferenceTrajectory
 from .stack import ContactSchedule, Stack, Window
-from .tasks import ComTask, OperationalTask, PostureTask
+from .tasks import OperationalTask, PostureTask
 
 POSTURE_PRIORITY = 100.0
 BALANCE_PRIORITY = 60.0
@@ -113,15 +114,10 @@ def default_stack(robot: RobotModel, reference: ReferenceTrajectory, posture_kp:
         stack.add(PostureTask(f"posture:{group}", idx, posture_target(reference, idx), kp or posture_kp, feedforward),
                   posture_priority if priority is None else priority)
     if balance_kp > 0:
-        # The COM follows the reference's, its height shifted by what putting the soles on the floor
-        # moved the start (the retargeting's floor is a median; the shift is a few cm at most).
-        shift = np.array([0.0, 0.0, floor_shift(robot, reference, stack)])
-
-        def balance_target(t):
-            c, cd, cdd = reference.com_state(t)
-            return c + shift, cd, cdd
-
-        stack.add(ComTask("balance:com", [1, 1, 1], balance_target, balance_kp), balance_priority)
+        # The COM follows the reference's relative to the feet, inside the support (balance.py); its
+        # height shifted by what putting the soles on the floor moved the start (a few cm at most).
+        stack.add(BalanceTask("balance:com", robot, reference, schedules, balance_kp,
+                              floor_shift(robot, reference, stack)), balance_priority)
     for schedule in schedules:
         add_swing_task(stack, robot, reference, schedule, swing_kp, swing_priority)
     return stack
