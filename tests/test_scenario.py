@@ -154,7 +154,7 @@ def test_demo_slide_moves_the_left_foot_in_the_floor_plane_with_the_zmp_in_the_r
     _, metrics = demo_run
     (slide,) = _edit(metrics, "slide left foot")
     effect = slide["effect"]
-    assert np.hypot(*effect["displacement_m"][:2]) == pytest.approx(np.hypot(*slide["displacement"]), abs=0.01)
+    assert np.allclose(effect["displacement_m"][:2], slide["displacement"], atol=3e-3)
     assert effect["max_height_change_m"] < 1e-3 and effect["max_tilt_rad"] < 5e-3
     assert effect["min_zmp_margin_in_support_foot_m"] > -1e-6
     # the window was found where the posture-only ZMP lies in the right foot alone

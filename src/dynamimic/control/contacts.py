@@ -87,3 +87,32 @@ class SoleContact:
 def _pyramid(mu: float) -> np.ndarray:
     """Generators (columns) of the linearised friction cone |f_x|, |f_y| <= μ f_z."""
     return np.array([[mu, -mu, 0.0, 0.0], [0.0, 0.0, mu, -mu], [1.0, 1.0, 1.0, 1.0]])
+
+
+def flat_on_floor(robot, q: np.ndarray, frame_ids: list[int]) -> np.ndarray:
+    """q moved so that the given soles lie flat on z = 0, their x, y and yaw unchanged.
+
+    First a vertical shift by the soles' mean height, then, for what is left (a sole tilted, or the
+    soles at different heights), damped Gauss-Newton steps on the whole configuration: the least
+    motion in the velocity metric, joints kept within their limits."""
+    if not frame_ids:
+        return q
+    model, data = robot.model, robot.model.createData()
+    pin.framesForwardKinematics(model, data, q)
+    q = q.copy()
+    q[2] -= np.mean([data.oMf[f].translation[2] for f in frame_ids])
+    for _ in range(30):
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        rows, errors = [], []
+        for f in frame_ids:
+            M = data.oMf[f]
+            flat = pin.rpy.rpyToMatrix(0.0, 0.0, pin.rpy.matrixToRpy(M.rotation)[2])
+            rows.append(pin.getFrameJacobian(model, data, f, LWA)[2:6])   # z and the rotation
+            errors.append(np.r_[-M.translation[2], pin.log3(flat @ M.rotation.T)])
+        J, e = np.vstack(rows), np.concatenate(errors)
+        if np.abs(e).max() < 1e-10:
+            break
+        q = pin.integrate(model, q, J.T @ np.linalg.solve(J @ J.T + 1e-10 * np.eye(len(e)), e))
+        q[7:] = np.clip(q[7:], robot.q_lower[7:], robot.q_upper[7:])
+    return q

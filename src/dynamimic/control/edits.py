@@ -1,11 +1,13 @@
 """Motion edits (paper §IV-B, §IV-C, §VI): tasks added to a stack for a time window.
 
 * an operational edit: the frame follows x_n(t) = x_o(t) + x_m(t) on the selected axes, x_o from the
-  reference's forward kinematics (raised by the start's floor shift, as the balance target) and x_m faded in and out over `ramp` seconds at the window's ends
+  reference's forward kinematics (raised by the start's floor shift, as the balance target) and x_m
+  faded in and out over `ramp` seconds at the window's ends
   (a minimum-jerk envelope, so switching the edit on never makes the target's acceleration jump);
 * a foot slide: the foot's contact is removed in the window, a task holds its height at the floor and
   its roll and pitch at zero (Sx = diag(0, 0, 1, 1, 1, 0)); one level below, a second task moves it by a
-  displacement in x-y (minimum jerk, at rest at both ends).
+  displacement in x-y from where it was when the slide began (minimum jerk, at rest at both ends),
+  keeping its yaw.
 
 An edit must be ranked above the posture task of the joints it moves, or the posture would win.
 """
@@ -15,6 +17,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+import pinocchio as pin
 
 from ..robot.model import RobotModel
 from .reference import ReferenceTrajectory
@@ -76,7 +79,7 @@ def add_operational_edit(stack: Stack, robot: RobotModel, reference: ReferenceTr
     stack.add(OperationalTask(name, frame_id, axes_mask(axes), target, kp), priority, [w for w, _ in offsets])
 
 
-def add_slide(stack: Stack, robot: RobotModel, reference: ReferenceTrajectory, name: str, foot: str, window: Window,
+def add_slide(stack: Stack, robot: RobotModel, name: str, foot: str, window: Window,
               displacement_xy: Sequence[float], priority: float, kp: float = 400.0, hold: float = 0.2) -> None:
     """§IV-C: the contact of `foot` is removed in `window`; `priority` holds z = 0, roll = pitch = 0,
     `priority + 1` moves x-y by `displacement_xy` between `hold` s after the start and before the end."""
@@ -87,7 +90,26 @@ def add_slide(stack: Stack, robot: RobotModel, reference: ReferenceTrajectory, n
     stack.add(flat, priority, [window])
     hold = min(hold, (window.end - window.start) / 3)
     d = np.r_[displacement_xy, 0.0, 0.0, 0.0, 0.0]
-    push = add(lambda t: reference.frame_state(frame_id, t),
-               keyframes([window.start + hold, window.end - hold], [np.zeros(6), d]))
-    stack.add(OperationalTask(f"{name}:move", frame_id, axes_mask(("x", "y", "yaw")), push, kp / 4), priority + 1,
+    move = keyframes([window.start + hold, window.end - hold], [np.zeros(6), d])
+    stack.add(MoveFromStart(f"{name}:move", frame_id, axes_mask(("x", "y", "yaw")), move, kp / 4), priority + 1,
               [window])
+
+
+class MoveFromStart(OperationalTask):
+    """The frame moves by `displacement(t)` from the pose it had at the task's first step (a slide
+    moves the foot from where it is, not from where the reference's foot was)."""
+
+    def __init__(self, name: str, frame_id: int, mask, displacement: Trajectory, kp: float):
+        super().__init__(name, frame_id, mask, self._from_start, kp)
+        self.displacement = displacement
+        self._start: np.ndarray | None = None
+
+    def rows(self, t: float, state):
+        if self._start is None:
+            M = state.data.oMf[self.frame_id]
+            self._start = np.r_[M.translation, pin.rpy.matrixToRpy(M.rotation)]
+        return super().rows(t, state)
+
+    def _from_start(self, t: float):
+        d, d_rate, d_curve = self.displacement(t)
+        return self._start + d, d_rate, d_curve

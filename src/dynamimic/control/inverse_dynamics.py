@@ -63,6 +63,13 @@ class StepResult:
     solution: Solution
 
 
+def _on_the_floor(placement: pin.SE3) -> pin.SE3:
+    """Where a sole that touches down is held: flat on z = 0 below where it is, yaw kept (a rigid planar
+    contact with a flat floor; the contact rows pull a sole that landed tilted or off the floor there)."""
+    yaw = pin.rpy.matrixToRpy(placement.rotation)[2]
+    return pin.SE3(pin.rpy.rpyToMatrix(0.0, 0.0, yaw), np.r_[placement.translation[:2], 0.0])
+
+
 def shrink_sole(surface: ContactSurface, margin: float) -> ContactSurface:
     """The sole with each vertex moved `margin` toward the centre along the sole's x and y axes
     (exact for the rectangular soles of the robot YAMLs; a vertex never crosses the centre)."""
@@ -111,7 +118,7 @@ class InverseDynamics:
             on = schedule.active(t)
             if on and schedule.frame not in self.active:
                 surface = self.surfaces[schedule.frame]
-                anchor = pin.SE3(self.data.oMf[surface.frame_id])
+                anchor = _on_the_floor(self.data.oMf[surface.frame_id])
                 friction = self.robot.friction * self.options.friction_margin if self.options.friction else None
                 self.active[schedule.frame] = SoleContact(surface, anchor, friction, self.options.contact_kp)
             elif not on:

@@ -14,6 +14,7 @@ from ..errors import InputError
 from ..io import write_npz
 from ..robot.model import RobotModel
 from .balance import BalanceTask
+from .contacts import flat_on_floor
 from .inverse_dynamics import DynamicsOptions, InverseDynamics
 from .reference import ReferenceTrajectory
 from .stack import ContactSchedule, Stack, Window
@@ -160,17 +161,11 @@ def floor_shift(robot: RobotModel, reference: ReferenceTrajectory, stack: Stack)
 
 
 def start_configuration(robot: RobotModel, reference: ReferenceTrajectory, stack: Stack) -> np.ndarray:
-    """The first reference configuration, lowered or raised so that the soles in contact at the start
-    stand at z = 0 (the retargeting's floor is a median over the stance phases, off at any one frame)."""
-    q = reference.configuration(0.0)
-    frames = [c.frame for c in stack.contacts if c.active(0.0)]
-    if not frames:
-        return q
-    data = robot.model.createData()
-    pin.framesForwardKinematics(robot.model, data, q)
-    q = q.copy()
-    q[2] -= np.mean([data.oMf[robot.frame_id(f)].translation[2] for f in frames])
-    return q
+    """The first reference configuration with the soles in contact at the start put flat on z = 0
+    (see contacts.flat_on_floor: the first frames of a retargeted capture can hold a foot 60° off flat
+    while "in contact", and the retargeting's floor is a median over the stance phases)."""
+    frames = [robot.frame_id(c.frame) for c in stack.contacts if c.active(0.0)]
+    return flat_on_floor(robot, reference.configuration(0.0), frames)
 
 
 def run_inverse_dynamics(robot: RobotModel, reference: ReferenceTrajectory, stack: Stack,

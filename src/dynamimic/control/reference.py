@@ -17,6 +17,7 @@ from scipy.signal import butter, filtfilt
 
 from ..retarget.solver import ReferenceMotion
 from ..robot.model import RobotModel
+from .contacts import flat_on_floor
 
 
 class ReferenceTrajectory:
@@ -25,7 +26,8 @@ class ReferenceTrajectory:
     tenths of a radian between frames (marker noise, IK branch changes), and a spline through a jump
     asks the posture PD for hundreds of rad/s². None keeps the samples as they are."""
 
-    def __init__(self, reference: ReferenceMotion, robot: RobotModel, smoothing_hz: float | None = 8.0):
+    def __init__(self, reference: ReferenceMotion, robot: RobotModel, smoothing_hz: float | None = 8.0,
+                 start_blend: float = 0.5):
         if reference.q.shape[1] != robot.nq:
             raise ValueError(f"reference has {reference.q.shape[1]} coordinates, robot {robot.name} has {robot.nq}")
         self.robot = robot
@@ -39,6 +41,10 @@ class ReferenceTrajectory:
         self._frames: dict[int, CubicSpline] = {}
         self._extra: dict[str, CubicSpline] = {}
         self._last: tuple[float, tuple] | None = None  # every posture group asks for the same t
+        # The loop starts at rest, a capture rarely does: over the first `start_blend` seconds every
+        # target goes from its value at t = 0 to the reference, x_b = x(0) + s(t) (x(t) − x(0)) with a
+        # minimum-jerk s, so targets start at rest instead of asking the PD to catch a moving reference.
+        self.start_blend = min(start_blend, self.duration)
 
     def _clip(self, t: float) -> float:
         return min(max(t, 0.0), self.duration)
@@ -47,8 +53,18 @@ class ReferenceTrajectory:
         """(q*, q̇*, q̈*) of the actuated joints at time t (held constant outside the clip)."""
         t = self._clip(t)
         if self._last is None or self._last[0] != t:
-            self._last = (t, (self._joints(t), self._dq(t), self._ddq(t)))
+            self._last = (t, self._blend(t, self._joints(0.0), (self._joints(t), self._dq(t), self._ddq(t))))
         return self._last[1]
+
+    def _blend(self, t: float, x0, state):
+        if t >= self.start_blend:
+            return state
+        u = t / self.start_blend
+        s = u ** 3 * (10 - 15 * u + 6 * u * u)
+        ds = 30 * u * u * (1 - u) ** 2 / self.start_blend
+        dds = 60 * u * (1 - u) * (1 - 2 * u) / self.start_blend ** 2
+        x, xd, xdd = state
+        return x0 + s * (x - x0), s * xd + ds * (x - x0), s * xdd + 2 * ds * xd + dds * (x - x0)
 
     def configuration(self, t: float) -> np.ndarray:
         """The full reference configuration at t: free flyer from the nearest earlier sample, joints splined."""
@@ -69,22 +85,19 @@ class ReferenceTrajectory:
             self._extra["com"] = CubicSpline(self.t, _com_positions(self.robot, self.reference.q), axis=0)
         s = self._extra["com"]
         t = self._clip(t)
-        return s(t), s(t, 1), s(t, 2)
+        return self._blend(t, s(0.0), (s(t), s(t, 1), s(t, 2)))
 
     def frame_state(self, frame_id: int, t: float):
         """(x_o, ẋ_o, ẍ_o) at t, 6-vectors (position, roll-pitch-yaw)."""
         s = self.frame(frame_id)
         t = self._clip(t)
-        return s(t), s(t, 1), s(t, 2)
+        return self._blend(t, s(0.0), (s(t), s(t, 1), s(t, 2)))
 
 
 def standing_reference(robot: RobotModel, duration: float, fs: float = 100.0) -> ReferenceMotion:
-    """The robot's reference posture (soles moved onto z = 0) held for `duration`, both soles in
+    """The robot's reference posture (soles put flat on z = 0) held for `duration`, both soles in
     contact: the reference for balancing in place, and the start of hand-made references."""
-    q = robot.q_reference.copy()
-    data = robot.model.createData()
-    pin.framesForwardKinematics(robot.model, data, q)
-    q[2] -= data.oMf[robot.contacts[0].frame_id].translation[2]
+    q = flat_on_floor(robot, robot.q_reference, [c.frame_id for c in robot.contacts])
     t = np.arange(0.0, duration + 1e-9, 1.0 / fs)
     contact = np.ones((len(t), len(robot.contacts)), dtype=bool)
     return ReferenceMotion(t, np.tile(q, (len(t), 1)), fs, robot.actuated_joint_names, contact,

@@ -171,7 +171,7 @@ def _slide_window(loaded, at, edit, robot, baseline, options, clip_end: float) -
 def _apply(edit: dict, stack: Stack, robot, reference) -> None:
     if edit["task"] == "slide":
         start, end = edit["windows"][0]
-        add_slide(stack, robot, reference, edit["name"], edit["foot"], Window(start, end), edit["displacement"],
+        add_slide(stack, robot, edit["name"], edit["foot"], Window(start, end), edit["displacement"],
                   edit["priority"], edit["kp"])
         return
     offsets = []
