@@ -42,9 +42,29 @@ class ReferenceTrajectory:
         self._extra: dict[str, CubicSpline] = {}
         self._last: tuple[float, tuple] | None = None  # every posture group asks for the same t
         # The loop starts at rest, a capture rarely does: over the first `start_blend` seconds every
-        # target goes from its value at t = 0 to the reference, x_b = x(0) + s(t) (x(t) − x(0)) with a
-        # minimum-jerk s, so targets start at rest instead of asking the PD to catch a moving reference.
+        # target goes from its value in the start configuration to the reference,
+        # x_b = x_start + s(t) (x(t) − x_start) with a minimum-jerk s, so targets start at rest where the
+        # robot is instead of asking the PD to catch a moving reference (or a foot that the start put
+        # flat on the floor back to the capture's tilt). `start_from` sets the start (default q*(0)).
         self.start_blend = min(start_blend, self.duration)
+        self._start_q: np.ndarray | None = None
+        self._start_values: dict = {}
+
+    def start_from(self, q: np.ndarray) -> None:
+        """The configuration the loop starts from: the origin of the start blend of every target. World
+        targets built on this reference add the start's floor shift (loop.floor_shift), so the origin is
+        taken in the reference's own world: the start lowered back by that shift."""
+        self._start_q = np.array(q, dtype=float)
+        self._start_q[2] -= q[2] - self.configuration(0.0)[2]
+        self._start_values = {}
+        self._last = None
+
+    def _origin(self, key, at_zero: np.ndarray, of_start) -> np.ndarray:
+        if self._start_q is None:
+            return at_zero
+        if key not in self._start_values:
+            self._start_values[key] = of_start(self._start_q)
+        return self._start_values[key]
 
     def _clip(self, t: float) -> float:
         return min(max(t, 0.0), self.duration)
@@ -53,7 +73,8 @@ class ReferenceTrajectory:
         """(q*, q̇*, q̈*) of the actuated joints at time t (held constant outside the clip)."""
         t = self._clip(t)
         if self._last is None or self._last[0] != t:
-            self._last = (t, self._blend(t, self._joints(0.0), (self._joints(t), self._dq(t), self._ddq(t))))
+            x0 = self._origin("joints", self._joints(0.0), lambda q: q[7:])
+            self._last = (t, self._blend(t, x0, (self._joints(t), self._dq(t), self._ddq(t))))
         return self._last[1]
 
     def _blend(self, t: float, x0, state):
@@ -85,13 +106,22 @@ class ReferenceTrajectory:
             self._extra["com"] = CubicSpline(self.t, _com_positions(self.robot, self.reference.q), axis=0)
         s = self._extra["com"]
         t = self._clip(t)
-        return self._blend(t, s(0.0), (s(t), s(t, 1), s(t, 2)))
+        x0 = self._origin("com", s(0.0), lambda q: _com_positions(self.robot, q[None])[0])
+        return self._blend(t, x0, (s(t), s(t, 1), s(t, 2)))
 
     def frame_state(self, frame_id: int, t: float):
         """(x_o, ẋ_o, ẍ_o) at t, 6-vectors (position, roll-pitch-yaw)."""
         s = self.frame(frame_id)
         t = self._clip(t)
-        return self._blend(t, s(0.0), (s(t), s(t, 1), s(t, 2)))
+        at_zero = s(0.0)
+
+        def pose_at_start(q):   # its roll-pitch-yaw unwrapped next to the spline's
+            pose = _frame_poses(self.robot, q[None], frame_id)[0]
+            pose[3:] = at_zero[3:] + (pose[3:] - at_zero[3:] + np.pi) % (2 * np.pi) - np.pi
+            return pose
+
+        x0 = self._origin(("frame", frame_id), at_zero, pose_at_start)
+        return self._blend(t, x0, (s(t), s(t, 1), s(t, 2)))
 
 
 def standing_reference(robot: RobotModel, duration: float, fs: float = 100.0) -> ReferenceMotion:
