@@ -6,7 +6,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from dynamimic.control import (DynamicsOptions, OperationalTask, PostureTask, ReferenceTrajectory, Stack,
+from dynamimic.control import (OperationalTask, PostureTask, ReferenceTrajectory, Stack,
                                Window, default_stack, run_inverse_dynamics)
 from dynamimic.control.loop import POSTURE_PRIORITY, Motion, posture_target
 from dynamimic.control.reference import standing_reference as held_posture

@@ -18,7 +18,7 @@ from ..analysis.effects import frame_series, operational_effect, pd_filtering, s
 from ..analysis.wavelet import fit_amplitude, oscillation_windows, salient_scale, scalogram
 from ..analysis.zmp import single_foot_intervals
 from ..control import DynamicsOptions, ReferenceTrajectory, run_inverse_dynamics
-from ..control.edits import add_operational_edit, add_slide
+from ..control.edits import AXES, add_operational_edit, add_slide
 from ..control.loop import Motion, default_stack
 from ..control.stack import Stack, Window
 from ..control.tasks import constant, keyframes, sinusoid
@@ -135,7 +135,7 @@ def _resolve_operational(loaded, at, edit: OperationalEdit, robot, reference) ->
             cols = (ref.t >= start) & (ref.t <= end)
             if offset.phase == "auto":  # in phase with the frame's own oscillation in x_o: it enhances it
                 x_o = frame_series(robot, ref.q[cols], fid)
-                phase = [fit_amplitude(ref.t[cols], x_o[:, _axis(a)], f)[1] for a in edit.axes]
+                phase = [fit_amplitude(ref.t[cols], x_o[:, AXES.index(a)], f)[1] for a in edit.axes]
             else:
                 phase = [offset.phase] * len(edit.axes)
             freqs.append(float(f))
@@ -147,12 +147,6 @@ def _resolve_operational(loaded, at, edit: OperationalEdit, robot, reference) ->
     else:
         resolved.update(offset=[list(offset.value)] * len(windows))
     return resolved
-
-
-def _axis(name: str) -> int:
-    from ..control.edits import AXES
-
-    return AXES.index(name)
 
 
 def _slide_window(loaded, at, edit, robot, baseline, options, clip_end: float) -> list[float] | None:
