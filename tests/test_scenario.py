@@ -175,10 +175,10 @@ def test_demo_passes_the_mujoco_check(demo_run):
 def test_demo_report_is_self_contained(demo_run):
     out, _ = demo_run
     page = (out / "report.html").read_text()
-    assert page.count("data:image/png;base64,") >= 6
+    assert page.count("data:image/png;base64,") >= 7
     assert "http://" not in page and "https://" not in page
     assert not re.search(r"src=['\"](?!data:)", page)
-    for name in ("timeline", "scalogram", "edit_0", "zmp"):
+    for name in ("timeline", "scalogram", "edit_0", "zmp", "validation"):
         assert (out / "plots" / f"{name}.png").stat().st_size > 10_000
 
 

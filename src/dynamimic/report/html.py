@@ -28,6 +28,9 @@ def _figures(run, folder: Path) -> list[tuple[str, Path]]:
                             plots.operational_figure(run, edit, folder / f"edit_{k}.png")))
     figures.append(("ZMP and support polygon (Fig. 8)",
                     plots.zmp_figure(run, metrics["analysis"]["single_foot_zmp"], folder / "zmp.png")))
+    if run.replays:
+        figures.append(("MuJoCo check: reshaped motion and kinematic reference (Fig. 3b)",
+                        plots.validation_figure(run, folder / "validation.png")))
     return figures
 
 

@@ -133,3 +133,29 @@ def zmp_figure(run, intervals: list[dict], path: Path) -> Path:
     ax.legend(loc="upper right", fontsize=8)
     ax.set_title("ZMP in y; shaded: the ZMP lies in one foot's area alone")
     return _save(fig, path)
+
+
+def validation_figure(run, path: Path) -> Path:
+    """The MuJoCo check: base height and joint tracking error of each replay against the motion."""
+    motion = run.motion
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(9, 5), sharex=True)
+    top.plot(motion.t, motion.q[:, 2], ":", color=REFERENCE, label="planned (inverse dynamics)")
+    colors = {"reshaped": EDITED, "kinematic": BASELINE}
+    labels = {"reshaped": "MuJoCo, reshaped motion", "kinematic": "MuJoCo, q* with servos only"}
+    for name, replay in run.replays.items():
+        color = colors.get(name, "black")
+        top.plot(replay.t, replay.q[:, 2], color=color, label=labels.get(name, name))
+        target = motion.q[: len(replay.t), 7:] if name == "reshaped" else None
+        if target is not None:
+            error = np.sqrt(np.mean((replay.q[:, 7:] - target) ** 2, axis=1))
+            bottom.plot(replay.t, error, color=color, label=labels.get(name, name))
+        if replay.fall_time is not None:
+            top.axvline(replay.fall_time, color=color, ls="--", lw=1)
+            top.text(replay.fall_time, top.get_ylim()[0], f" fell at {replay.fall_time:.2f} s", color=color, fontsize=8)
+    top.set_ylabel("base height (m)")
+    top.legend(loc="lower left", fontsize=8)
+    top.set_title("MuJoCo check (feed-forward torques + joint servos)")
+    bottom.set_ylabel("joint tracking rms (rad)")
+    bottom.set_xlabel("time (s)")
+    bottom.legend(loc="upper right", fontsize=8)
+    return _save(fig, path)

@@ -41,6 +41,7 @@ class ScenarioRun:
     baseline: Motion | None
     edits: list[dict]
     metrics: dict = field(default_factory=dict)
+    replays: dict = field(default_factory=dict)   # the MuJoCo replays, by name (for the report)
 
 
 def _options(spec) -> DynamicsOptions:
@@ -191,7 +192,7 @@ def measure(run: ScenarioRun, dt: float) -> dict:
     if run.baseline is not None:
         metrics["dynamics_baseline"] = dynamics_metrics(run.baseline, robot, run.reference,
                                                         run.baseline.step_times, dt)
-    metrics["validation"], _ = validate(robot, motion, run.reference)
+    metrics["validation"], run.replays = validate(robot, motion, run.reference)
     baseline = run.baseline if run.baseline is not None else motion
     effects = []
     for edit in run.edits:
