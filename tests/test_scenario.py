@@ -104,10 +104,20 @@ def test_readme_scenario_loads_and_runs(demo_folder, tmp_path):
 
 
 @pytest.mark.parametrize("example", sorted((REPO / "examples").glob("*.yaml")), ids=lambda p: p.name)
-def test_examples_load_and_run(example, tmp_path):
-    require_shared_data()
+def test_examples_load_and_run(example, tmp_path, demo_bvh):
+    """Each example, copied with the repository's layout around it: the demo dance where the README's
+    main command writes it (out/demo/), the shared clips next to the repository."""
+    root = tmp_path / "repo"
+    (root / "examples").mkdir(parents=True)
+    (root / "out" / "demo").mkdir(parents=True)
+    shutil.copy(demo_bvh, root / "out" / "demo" / "demo_dance.bvh")
+    copy = root / "examples" / example.name
+    shutil.copy(example, copy)
+    if "shared" in yaml.safe_load(example.read_text())["mocap"]:
+        require_shared_data()
+        (tmp_path / "shared").symlink_to(REPO.parent / "shared")
     out = tmp_path / example.stem
-    assert main(["run", str(example), "-o", str(out), "--duration", "0.6"]) == 0
+    assert main(["run", str(copy), "-o", str(out), "--duration", "0.6"]) == 0
     assert (out / "report.html").is_file() and (out / "motion.npz").is_file()
 
 

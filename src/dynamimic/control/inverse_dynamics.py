@@ -54,6 +54,12 @@ class DynamicsOptions:
     transition: float = 0.1        # s: a contact's load ramps in after landing and out before lift-off
 
 
+# The levels that make a step physical: they are always feasible together (a free fall satisfies them),
+# so a violation there means the solver failed, not that the tasks asked too much.
+PHYSICAL_LEVELS = ("dynamics", "contacts", "contact forces")
+PHYSICAL_TOL = 1e-6   # in the levels' units (N·m, m/s², force units of ~110 N)
+
+
 @dataclass
 class StepResult:
     a: np.ndarray
@@ -61,6 +67,7 @@ class StepResult:
     forces: dict[str, np.ndarray]         # active contact frame -> (np, 3) vertex forces, world
     vertex_positions: dict[str, np.ndarray]
     solution: Solution
+    physical_violation: float = 0.0       # the largest violation of a PHYSICAL_LEVELS row
 
 
 def _on_the_floor(placement: pin.SE3) -> pin.SE3:
@@ -227,6 +234,8 @@ class InverseDynamics:
         self._update_contacts(t)
         levels, n, contacts, dyn_A = self.levels(state)
         sol = self.solver.solve(levels, n)
+        violation = max((float(w.max()) for level, w in zip(levels, sol.slacks)
+                         if level.name in PHYSICAL_LEVELS and w.size), default=0.0)
         nv = self.model.nv
         x = sol.x
         tau = dyn_A[6:] @ x + self.data.nle[6:]
@@ -236,4 +245,4 @@ class InverseDynamics:
             forces[c.surface.frame] = c.vertex_forces(x[col:col + c.n_forces] * self.force_unit)
             positions[c.surface.frame] = c.vertex_positions(self.data)
             col += c.n_forces
-        return StepResult(x[:nv].copy(), tau, forces, positions, sol)
+        return StepResult(x[:nv].copy(), tau, forces, positions, sol, violation)

@@ -15,7 +15,7 @@ from ..io import write_npz
 from ..robot.model import RobotModel
 from .balance import BalanceTask
 from .contacts import flat_on_floor
-from .inverse_dynamics import DynamicsOptions, InverseDynamics
+from .inverse_dynamics import PHYSICAL_TOL, DynamicsOptions, InverseDynamics
 from .reference import ReferenceTrajectory
 from .stack import ContactSchedule, Stack, Window
 from .tasks import OperationalTask, PostureTask
@@ -200,6 +200,10 @@ def run_inverse_dynamics(robot: RobotModel, reference: ReferenceTrajectory, stac
         start = time.perf_counter()
         res = idyn.step(t, q, v)
         times[k] = time.perf_counter() - start
+        if res.physical_violation > PHYSICAL_TOL:
+            raise DivergenceError(f"the HQP failed at t = {t:.3f} s ({res.solution.message or res.solution.status}): "
+                                  f"its answer breaks the dynamics, contact or force rows by {res.physical_violation:.2g}, "
+                                  "so no physical step exists for the stack here")
         failures += not res.solution.ok
         out["q"][k], out["v"][k], out["a"][k], out["tau"][k] = q, v, res.a, res.tau
         out["com"][k] = idyn.data.com[0]
