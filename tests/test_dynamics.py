@@ -206,3 +206,24 @@ def test_run_writes_a_consistent_motion_and_its_metrics(tmp_path, demo_bvh, talo
     assert metrics["steps"] == T and metrics["hqp_failures"] == 0
     assert metrics["max_dynamics_residual"] < 1e-6 and metrics["max_contact_drift_m"] < 1e-3
     assert 0.0 < metrics["posture_rms_rad"] < 0.1
+
+
+def test_a_step_that_breaks_the_physics_stops_the_run(talos, monkeypatch):
+    """A solver answer that violates the dynamics/contact/force rows is never integrated (the CMU
+    clips used to go on with -1400 N normal forces after a failed step): the run stops and says so."""
+    from dynamimic.control.loop import DivergenceError
+    from dynamimic.hqp import WorkingSetSolver
+
+    reference = ReferenceTrajectory(standing_reference(talos, 0.2), talos)
+    real = WorkingSetSolver.solve
+
+    def broken(self, levels, n):
+        sol = real(self, levels, n)
+        sol.x = sol.x.copy()
+        sol.x[talos.nv:] -= 1.0   # every force variable pushed below its bound
+        sol.slacks = [level.violation(sol.x) for level in levels]
+        return sol
+
+    monkeypatch.setattr(WorkingSetSolver, "solve", broken)
+    with pytest.raises(DivergenceError, match="breaks the dynamics, contact or force rows"):
+        run_inverse_dynamics(talos, reference, default_stack(talos, reference))

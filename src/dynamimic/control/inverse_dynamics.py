@@ -57,7 +57,7 @@ class DynamicsOptions:
 # The levels that make a step physical: they are always feasible together (a free fall satisfies them),
 # so a violation there means the solver failed, not that the tasks asked too much.
 PHYSICAL_LEVELS = ("dynamics", "contacts", "contact forces")
-PHYSICAL_TOL = 1e-6   # in the levels' units (N·m, m/s², force units of ~110 N)
+PHYSICAL_TOL = 1e-4   # in the levels' units: N·m, m/s², force units of ~110 N (QP round-off stays below 1e-5)
 
 
 @dataclass
