@@ -81,19 +81,12 @@ def slide_effect(robot, motion, edit: dict) -> dict:
     cols = (motion.t >= start) & (motion.t <= end)
     series = frame_series(robot, motion.q[cols], robot.frame_id(edit["foot"]))
     others = [j for j, f in enumerate(motion.contact_frames) if f != edit["foot"]]
-    margins = foot_margins(_Rows(motion, cols), robot)[:, others].max(axis=1)
+    margins = foot_margins(motion.rows(cols), robot)[:, others].max(axis=1)
     return {"displacement_m": (series[-1, :3] - series[0, :3]).tolist(),
             "requested_xy_m": list(edit["displacement"]),
             "max_height_change_m": float(np.abs(series[:, 2] - series[0, 2]).max()),
             "max_tilt_rad": float(np.abs(series[:, 3:5]).max()),
             "min_zmp_margin_in_support_foot_m": float(margins.min())}
-
-
-class _Rows:
-    def __init__(self, motion, cols):
-        self.t, self.q, self.zmp = motion.t[cols], motion.q[cols], motion.zmp[cols]
-        self.contact_active, self.f_vertices = motion.contact_active[cols], motion.f_vertices[cols]
-        self.contact_frames, self.contact_vertices = motion.contact_frames, motion.contact_vertices
 
 
 def pd_filtering(robot, reference, baseline, fs: float) -> list[dict]:

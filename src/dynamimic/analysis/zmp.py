@@ -35,7 +35,7 @@ def foot_margins(motion, robot) -> np.ndarray:
 def single_foot_intervals(motion, robot, min_duration: float = 0.3, stride: int = 5) -> list[SingleFootInterval]:
     """The intervals of at least `min_duration` where the ZMP is inside one sole's polygon and outside
     the other's (checked every `stride` steps)."""
-    sub = _Subsampled(motion, stride)
+    sub = motion.rows(slice(None, None, stride))
     margins = foot_margins(sub, robot)
     intervals = []
     for j, foot in enumerate(motion.contact_frames):
@@ -47,13 +47,3 @@ def single_foot_intervals(motion, robot, min_duration: float = 0.3, stride: int 
                 intervals.append(SingleFootInterval(foot, float(sub.t[a]), float(sub.t[b - 1]),
                                                     float(margins[a:b, j].min())))
     return sorted(intervals, key=lambda i: i.start)
-
-
-class _Subsampled:
-    """The arrays of a motion that the margins need, every `stride`-th step."""
-
-    def __init__(self, motion, stride: int):
-        s = slice(None, None, stride)
-        self.t, self.q, self.zmp = motion.t[s], motion.q[s], motion.zmp[s]
-        self.contact_active, self.f_vertices = motion.contact_active[s], motion.f_vertices[s]
-        self.contact_frames, self.contact_vertices = motion.contact_frames, motion.contact_vertices

@@ -63,6 +63,13 @@ class Motion:
                   f_vertices=self.f_vertices, contact_active=self.contact_active, zmp=self.zmp, com=self.com,
                   joint_names=np.array(self.joint_names), robot=np.array(self.robot))
 
+    def rows(self, index) -> "Motion":
+        """The motion at some instants only (a slice, a stride or a boolean mask over t)."""
+        return Motion(self.t[index], self.q[index], self.v[index], self.a[index], self.tau[index],
+                      self.contact_frames, self.contact_vertices, self.f_vertices[index],
+                      self.contact_active[index], self.zmp[index], self.com[index], self.joint_names,
+                      robot=self.robot)
+
     @classmethod
     def load(cls, path) -> "Motion":
         """Read a motion.npz; a missing file, a missing array or a non-finite value is an InputError."""

@@ -110,16 +110,13 @@ def zmp_figure(run, intervals: list[dict], path: Path) -> Path:
     """Fig. 8: the ZMP's y in the posture-only motion, the support polygon's and each foot's bounds."""
     motion = run.baseline if run.baseline is not None else run.motion
     stride = 5
-    sub = type("Sub", (), {})()
-    for name in ("t", "q", "f_vertices", "contact_active"):
-        setattr(sub, name, getattr(motion, name)[::stride])
-    sub.contact_frames, sub.contact_vertices = motion.contact_frames, motion.contact_vertices
+    sub = motion.rows(slice(None, None, stride))
     points = vertex_positions(sub, run.robot)[..., 1]   # (T, C, np) y of the vertices
     active = sub.contact_active[:, :, None]
     lo = np.where(active, points, np.inf).min(axis=(1, 2))
     hi = np.where(active, points, -np.inf).max(axis=(1, 2))
     fig, ax = plt.subplots(figsize=(9, 4))
-    ax.plot(sub.t, motion.zmp[::stride, 1], color=EDITED, label="ZMP y (posture task only)")
+    ax.plot(sub.t, sub.zmp[:, 1], color=EDITED, label="ZMP y (posture task only)")
     ax.plot(sub.t, lo, color=BASELINE, lw=3, alpha=0.6, label="support polygon")
     ax.plot(sub.t, hi, color=BASELINE, lw=3, alpha=0.6)
     for j, frame in enumerate(motion.contact_frames):
