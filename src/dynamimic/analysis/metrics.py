@@ -61,18 +61,20 @@ def support_margin(point_xy: np.ndarray, vertices_xy: np.ndarray) -> float:
     return float(-np.max(hull.equations[:, :2] @ point_xy + hull.equations[:, 2]))
 
 
-def contact_drift(motion, positions: np.ndarray) -> float:
-    """Largest motion of an active sole (mean of its vertices) from where its contact phase began."""
+def phase_drift(points: np.ndarray, active: np.ndarray) -> float:
+    """Largest distance of a point from where it was when its current active phase began: points
+    (T, C, d), active (T, C). The drift of a sole in contact (here: its vertices' centre; in the MuJoCo
+    replay: its horizontal slip)."""
     worst = 0.0
-    for j in range(len(motion.contact_frames)):
-        centre = positions[:, j].mean(axis=1)
-        active = motion.contact_active[:, j]
+    for c in range(points.shape[1]):
         start = None
-        for k in range(len(active)):
-            if active[k] and (k == 0 or not active[k - 1]):
-                start = centre[k]
-            if active[k]:
-                worst = max(worst, float(np.linalg.norm(centre[k] - start)))
+        for k in range(len(points)):
+            if not active[k, c]:
+                start = None
+                continue
+            if start is None:
+                start = points[k, c]
+            worst = max(worst, float(np.linalg.norm(points[k, c] - start)))
     return worst
 
 
@@ -95,7 +97,7 @@ def dynamics_metrics(motion, robot: RobotModel, reference=None, step_times: np.n
         "min_normal_force": float(fz[active].min()) if active.any() else None,
         "max_friction_violation_n": float(np.max(np.abs(motion.f_vertices[..., :2]) - robot.friction * fz[..., None],
                                                  where=active[..., None, None], initial=-np.inf)) if active.any() else None,
-        "max_contact_drift_m": contact_drift(motion, positions),
+        "max_contact_drift_m": phase_drift(positions.mean(axis=2), active),
         "min_zmp_margin_m": float(min(margins)) if margins else None,
         "hqp_failures": int(motion.hqp_failures),
         "contact_fraction": {f: float(active[:, j].mean()) for j, f in enumerate(motion.contact_frames)},

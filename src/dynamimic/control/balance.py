@@ -65,8 +65,9 @@ def _project_inside(p: np.ndarray, points: np.ndarray, margin: float) -> np.ndar
     centre = points[hull.vertices].mean(axis=0)
     if np.any(normals @ centre + offsets > 0):
         return centre
-    # the nearest point of the shrunk polygon: bisect along the segment to the centre, then slide along
-    # the violated edges (a few projections converge for a convex polygon)
+    # the nearest point of the shrunk polygon: project onto the most violated edge until none is
+    # (converges in a step or two for the 4-8 edges of the soles' hull); if not, the point of the
+    # segment to the centre where it enters the polygon (bisection)
     q = p.copy()
     for _ in range(8):
         worst = np.argmax(normals @ q + offsets)

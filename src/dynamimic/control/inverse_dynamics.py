@@ -38,7 +38,7 @@ class DynamicsOptions:
     # The friction pyramid is planned with this share of μ, for the same reason: the least-norm force
     # distribution gives every vertex the same tangential force whatever its load, which puts a lightly
     # loaded sole at the edge of its cone, where the real floor lets it slip (in MuJoCo: 3 cm on the
-    # demo's edits with the full μ, under 1 cm with 0.75 μ).
+    # demo's edits with the full μ, 7-9 mm with 0.75 μ, 4.9 mm with 0.7 μ).
     friction_margin: float = 0.7
     # m: the vertex forces act on the sole rectangle shrunk by this much on each side, so the centre of
     # pressure of each foot stays this far inside the real sole (at the edge, any error tips the foot).

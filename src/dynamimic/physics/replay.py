@@ -7,7 +7,7 @@ joint's torque limit at an error of `saturation_rad` (kp = τ_max / saturation_r
 ankle carries the whole body although the tree puts only a foot below it. The sum of feed-forward and
 servo is clipped at the URDF limit, as a motor would.
 
-A fall is the base dropping below `fall_height` of its starting height, or a robot geom other than the
+A fall is the base dropping below FALL_HEIGHT_RATIO of its starting height, or a robot geom other than the
 sole boxes touching the floor; the replay stops there.
 """
 
@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from ..analysis.metrics import phase_drift
 from .mujoco_model import SimulatedRobot
 
 
@@ -41,7 +42,7 @@ FALL_HEIGHT_RATIO = 0.6   # the base below 60 % of its starting height is a fall
 
 @dataclass
 class Replay:
-    """What the simulated robot did: its states and the measures of `metrics()`."""
+    """What the simulated robot did (measured by `replay_metrics`)."""
 
     t: np.ndarray                 # the simulated instants (stops at a fall)
     q: np.ndarray                 # (T, nq) Pinocchio order
@@ -112,10 +113,10 @@ def replay_metrics(result: Replay, q_target: np.ndarray, contact_active: np.ndar
                    torque_limit: np.ndarray) -> dict:
     """The figures of the validation: fall, foot slip while a contact is active, tracking, torques."""
     n = len(result.t)
-    slip = _max_slip(result.sole_xy, contact_active[:n])
+    slip = phase_drift(result.sole_xy, contact_active[:n])
     err = result.q[:, 7:] - q_target[:n, 7:]
-    ff, total = np.abs(result.tau_feedforward).sum(), np.abs(result.tau_feedforward).sum() + \
-        np.abs(result.tau_demand - result.tau_feedforward).sum()
+    ff = np.abs(result.tau_feedforward).sum()
+    total = ff + np.abs(result.tau_demand - result.tau_feedforward).sum()
     return {
         "fell": result.fall_time is not None,
         "fall_time_s": result.fall_time,
@@ -130,18 +131,3 @@ def replay_metrics(result: Replay, q_target: np.ndarray, contact_active: np.ndar
         "servo_damping_s": result.gains.damping_s,
         "fall_height_ratio": FALL_HEIGHT_RATIO,
     }
-
-
-def _max_slip(sole_xy: np.ndarray, active: np.ndarray) -> float:
-    """Largest horizontal distance of a sole from where its current contact phase began."""
-    worst = 0.0
-    for c in range(sole_xy.shape[1]):
-        start = None
-        for k in range(len(sole_xy)):
-            if not active[k, c]:
-                start = None
-                continue
-            if start is None:
-                start = sole_xy[k, c]
-            worst = max(worst, float(np.hypot(*(sole_xy[k, c] - start))))
-    return worst

@@ -4,19 +4,15 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-
-from ..analysis.effects import pd_filtering  # noqa: E402
-from ..analysis.wavelet import oscillation_windows, scalogram  # noqa: E402
-from ..analysis.zmp import single_foot_intervals  # noqa: E402
-from ..control import ReferenceTrajectory  # noqa: E402
-from ..control.loop import Motion  # noqa: E402
-from ..errors import InputError  # noqa: E402
-from ..retarget.solver import ReferenceMotion  # noqa: E402
-from ..robot import load_robot  # noqa: E402
+from ..analysis.effects import pd_filtering
+from ..analysis.wavelet import oscillation_windows
+from ..analysis.zmp import single_foot_intervals
+from ..control import ReferenceTrajectory
+from ..control.loop import Motion
+from ..errors import InputError
+from ..retarget.solver import ReferenceMotion
+from ..robot import load_robot
+from .plots import scalogram_figure
 
 
 def analyze_folder(folder: Path, joints: list[str] | None, robot_name: str | None) -> tuple[dict, list[Path]]:
@@ -45,21 +41,6 @@ def analyze_folder(folder: Path, joints: list[str] | None, robot_name: str | Non
     written = []
     for joint in joints or list(oscillations):
         path = plots / f"scalogram_{joint}.png"
-        _scalogram_plot(ref, robot.joint_q_index(joint), joint, oscillations.get(joint, []), path)
+        scalogram_figure(ref, robot, joint, oscillations.get(joint, []), path)
         written.append(path)
     return result, written
-
-
-def _scalogram_plot(ref, qi, joint, windows, path: Path) -> None:
-    s = scalogram(ref.q[:, qi], ref.fs)
-    fig, ax = plt.subplots(figsize=(8, 3.5))
-    ax.pcolormesh(s.t, s.frequencies, s.power, shading="auto", cmap="viridis")
-    ax.set_yscale("log")
-    for o in windows:
-        ax.plot([o["start"], o["end"]], [o["frequency"]] * 2, color="red", lw=2)
-    ax.set_title(f"{joint}: scalogram ('gaus4', |W|·√a)")
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("f = fs·fw/a (Hz)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)

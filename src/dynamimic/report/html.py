@@ -21,7 +21,8 @@ def _figures(run, folder: Path) -> list[tuple[str, Path]]:
         joint = max(oscillations, key=lambda j: max(o["amplitude"] for o in oscillations[j]))
     if joint is not None:
         figures.append((f"Scalogram of {joint} (Fig. 5)",
-                        plots.scalogram_figure(run, joint, oscillations.get(joint, []), folder / "scalogram.png")))
+                        plots.scalogram_figure(run.reference.reference, run.robot, joint, oscillations.get(joint, []),
+                                               folder / "scalogram.png")))
     for k, edit in enumerate(run.edits):
         if edit["task"] == "operational":
             figures.append((f"Edit “{edit['name']}” with and without (Fig. 6, 7)",

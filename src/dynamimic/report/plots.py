@@ -54,10 +54,10 @@ def _runs(t, mask):
     return [(t[a], t[b - 1]) for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1))]
 
 
-def scalogram_figure(run, joint: str, oscillations: list[dict], path: Path) -> Path:
-    """Fig. 5: the scalogram of a joint of q* with the salient scale of each oscillation window."""
-    ref = run.reference.reference
-    signal = ref.q[:, run.robot.joint_q_index(joint)]
+def scalogram_figure(ref, robot, joint: str, oscillations: list[dict], path: Path) -> Path:
+    """Fig. 5: the scalogram of a joint of q* (a ReferenceMotion) with the salient scale of each
+    oscillation window."""
+    signal = ref.q[:, robot.joint_q_index(joint)]
     s = scalogram(signal, ref.fs)
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(9, 6), sharex=True, gridspec_kw={"height_ratios": [1, 2]})
     top.plot(ref.t, signal, color=REFERENCE)
