@@ -30,6 +30,7 @@ class BalanceTask(ComTask):
         self.surfaces = {c.frame: c for c in robot.contacts}
         self.z_shift, self.margin = z_shift, margin
         self._state: State | None = None
+        self._hull: tuple | None = None   # (frames, points, hull): the soles barely move while in contact
 
     def rows(self, t: float, state: State):
         self._state = state
@@ -48,17 +49,29 @@ class BalanceTask(ComTask):
             M = data.oMf[surface.frame_id]
             robot_pts.append(surface.vertices @ M.rotation.T + M.translation)
         points = np.vstack(robot_pts)[:, :2]
-        inside = _project_inside(c[:2], points, self.margin)
+        inside = _project_inside(c[:2], self._support(tuple(frames), points), self.margin)
         if inside is not None:
             c[:2] = inside
             cd[:2] = cdd[:2] = 0.0
         return c, cd, cdd
 
 
-def _project_inside(p: np.ndarray, points: np.ndarray, margin: float) -> np.ndarray | None:
-    """None if p lies at least `margin` inside the hull of points, else the nearest such point (the
-    hull shrunk by the margin, or its centroid if the margin leaves nothing)."""
-    hull = ConvexHull(points)
+    def _support(self, frames: tuple, points: np.ndarray) -> ConvexHull:
+        """The hull of the soles' vertices, recomputed when the contacts change or a vertex has moved
+        more than HULL_TOLERANCE from where it was (a contact's drift is a fraction of a millimetre)."""
+        if (self._hull is None or self._hull[0] != frames or self._hull[1].shape != points.shape
+                or np.abs(self._hull[1] - points).max() > HULL_TOLERANCE):
+            self._hull = (frames, points, ConvexHull(points))
+        return self._hull[2]
+
+
+HULL_TOLERANCE = 5e-4  # m
+
+
+def _project_inside(p: np.ndarray, hull: ConvexHull, margin: float) -> np.ndarray | None:
+    """None if p lies at least `margin` inside the hull, else the nearest such point (the hull shrunk
+    by the margin, or its centroid if the margin leaves nothing)."""
+    points = hull.points
     normals, offsets = hull.equations[:, :2], hull.equations[:, 2] + margin   # n·x + c + margin <= 0 inside
     if np.all(normals @ p + offsets <= 0):
         return None

@@ -61,8 +61,8 @@ class SoleContact:
         """The right-hand side of the contact's 6 acceleration rows J_c q̈ = rhs (J = its Jacobian)."""
         M = data.oMf[self.frame_id]
         drift = pin.getFrameClassicalAcceleration(model, data, self.frame_id, LWA).vector
-        error = np.r_[M.translation - self.anchor.translation,
-                      pin.log3(M.rotation @ self.anchor.rotation.T)]
+        error = np.concatenate([M.translation - self.anchor.translation,
+                                pin.log3(M.rotation @ self.anchor.rotation.T)])
         return -drift - self.kp * error - self.kd * (J @ v)
 
     def generator(self, data) -> np.ndarray:

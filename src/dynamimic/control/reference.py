@@ -35,11 +35,9 @@ class ReferenceTrajectory:
         reference = self.reference
         self.t = reference.t - reference.t[0]
         self.duration = float(self.t[-1])
-        self._joints = CubicSpline(self.t, reference.q[:, 7:], axis=0)
-        self._dq = self._joints.derivative(1)
-        self._ddq = self._joints.derivative(2)
-        self._frames: dict[int, CubicSpline] = {}
-        self._extra: dict[str, CubicSpline] = {}
+        self._joints = Spline(self.t, reference.q[:, 7:])
+        self._frames: dict[int, Spline] = {}
+        self._com: Spline | None = None
         self._last: tuple[float, tuple] | None = None  # every posture group asks for the same t
         # The loop starts at rest, a capture rarely does: over the first `start_blend` seconds every
         # target goes from its value in the start configuration to the reference,
@@ -73,8 +71,8 @@ class ReferenceTrajectory:
         """(q*, q̇*, q̈*) of the actuated joints at time t (held constant outside the clip)."""
         t = self._clip(t)
         if self._last is None or self._last[0] != t:
-            x0 = self._origin("joints", self._joints(0.0), lambda q: q[7:])
-            self._last = (t, self._blend(t, x0, (self._joints(t), self._dq(t), self._ddq(t))))
+            x0 = self._origin("joints", self._joints.value(0.0), lambda q: q[7:])
+            self._last = (t, self._blend(t, x0, self._joints.state(t)))
         return self._last[1]
 
     def _blend(self, t: float, x0, state):
@@ -91,29 +89,28 @@ class ReferenceTrajectory:
         """The full reference configuration at t: free flyer from the nearest earlier sample, joints splined."""
         k = int(np.searchsorted(self.t, self._clip(t), side="right")) - 1
         q = self.reference.q[max(k, 0)].copy()
-        q[7:] = self._joints(self._clip(t))
+        q[7:] = self._joints.value(self._clip(t))
         return q
 
-    def frame(self, frame_id: int) -> CubicSpline:
+    def frame(self, frame_id: int) -> "Spline":
         """x_o(t) of one frame: a spline of (x, y, z, roll, pitch, yaw) over the reference samples."""
         if frame_id not in self._frames:
-            self._frames[frame_id] = CubicSpline(self.t, _frame_poses(self.robot, self.reference.q, frame_id), axis=0)
+            self._frames[frame_id] = Spline(self.t, _frame_poses(self.robot, self.reference.q, frame_id))
         return self._frames[frame_id]
 
     def com_state(self, t: float):
         """(c, ċ, c̈) of the reference's centre of mass at t (splined over the samples)."""
-        if "com" not in self._extra:
-            self._extra["com"] = CubicSpline(self.t, _com_positions(self.robot, self.reference.q), axis=0)
-        s = self._extra["com"]
+        if self._com is None:
+            self._com = Spline(self.t, _com_positions(self.robot, self.reference.q))
         t = self._clip(t)
-        x0 = self._origin("com", s(0.0), lambda q: _com_positions(self.robot, q[None])[0])
-        return self._blend(t, x0, (s(t), s(t, 1), s(t, 2)))
+        x0 = self._origin("com", self._com.value(0.0), lambda q: _com_positions(self.robot, q[None])[0])
+        return self._blend(t, x0, self._com.state(t))
 
     def frame_state(self, frame_id: int, t: float):
         """(x_o, ẋ_o, ẍ_o) at t, 6-vectors (position, roll-pitch-yaw)."""
         s = self.frame(frame_id)
         t = self._clip(t)
-        at_zero = s(0.0)
+        at_zero = s.value(0.0)
 
         def pose_at_start(q):   # its roll-pitch-yaw unwrapped next to the spline's
             pose = _frame_poses(self.robot, q[None], frame_id)[0]
@@ -121,7 +118,32 @@ class ReferenceTrajectory:
             return pose
 
         x0 = self._origin(("frame", frame_id), at_zero, pose_at_start)
-        return self._blend(t, x0, (s(t), s(t, 1), s(t, 2)))
+        return self._blend(t, x0, s.state(t))
+
+
+class Spline:
+    """A C² cubic spline through samples (scipy's CubicSpline, not-a-knot ends) whose value and first two
+    derivatives come from one interval lookup: the loop asks for all three at every step, and three
+    scipy calls cost more than the rest of a posture task."""
+
+    def __init__(self, t: np.ndarray, values: np.ndarray):
+        spline = CubicSpline(t, values, axis=0)
+        self.breaks = spline.x
+        self.coef = spline.c  # (4, segments, dims): c0 (t − t_k)³ + c1 (t − t_k)² + c2 (t − t_k) + c3
+
+    def _segment(self, t: float):
+        k = min(max(int(np.searchsorted(self.breaks, t, side="right")) - 1, 0), self.coef.shape[1] - 1)
+        return self.coef[:, k], t - self.breaks[k]
+
+    def value(self, t: float) -> np.ndarray:
+        c, h = self._segment(t)
+        return ((c[0] * h + c[1]) * h + c[2]) * h + c[3]
+
+    def state(self, t: float):
+        """(x, ẋ, ẍ) at t."""
+        c, h = self._segment(t)
+        return (((c[0] * h + c[1]) * h + c[2]) * h + c[3], (3.0 * c[0] * h + 2.0 * c[1]) * h + c[2],
+                6.0 * c[0] * h + 2.0 * c[1])
 
 
 def standing_reference(robot: RobotModel, duration: float, fs: float = 100.0) -> ReferenceMotion:

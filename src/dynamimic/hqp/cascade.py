@@ -24,6 +24,7 @@ from __future__ import annotations
 import daqp
 import numpy as np
 import proxsuite
+from scipy.linalg import lapack
 
 from .levels import FEASIBILITY_TOL, Level, Solution, check_levels, make_solution
 
@@ -53,8 +54,8 @@ class _Subspace:
         """Keep A x at its current value: restrict Z to the nullspace of A Z."""
         if A.shape[0] == 0 or self.free == 0:
             return
-        _, s, Vt = np.linalg.svd(A @ self.Z, full_matrices=True)
-        self.restrict(Vt[_rank(s):].T)
+        Q, rank, _, _ = _row_space(A @ self.Z)
+        self.restrict(Q[:, rank:])
 
     def restrict(self, basis: np.ndarray) -> None:
         """Z <- Z basis; held rows that no longer depend on z are constant from now on and dropped (a
@@ -95,17 +96,49 @@ def _within(Ax: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> bool:
     return bool(np.all(Ax >= lo - tol) and np.all(Ax <= hi + tol))
 
 
-def _rank(s: np.ndarray) -> int:
-    return int(np.sum(s > _RANK_TOL * max(1.0, s[0] if s.size else 0.0)))
+def _row_space(C: np.ndarray):
+    """Pivoted QR of Cᵀ (m×r C): Cᵀ P = Q [R; 0] with Q r×r orthogonal. Returns Q, the rank, the
+    rank × m factor R (its upper triangle; C Q[:, :rank] = P Rᵀ) and the permutation P as indices.
+
+    The rank keeps the diagonal entries of R above 1e-9 · max(1, |R_00|) (column pivoting makes them
+    decreasing). Straight LAPACK calls: this runs a few times per control step, where numpy's SVD cost
+    4-8x as much and its wrappers' checks more than the factorisation itself on these sizes.
+    """
+    m, r = C.shape
+    qr, jpvt, tau, _, _ = lapack.dgeqp3(C.T)
+    k = min(m, r)
+    d = np.abs(qr.diagonal()[:k])
+    rank = int(np.count_nonzero(d > _RANK_TOL * max(1.0, d[0]))) if k else 0
+    R = qr[:rank]  # upper trapezoidal; below the diagonal: reflector data (dtrtrs never reads it)
+    if m < r:  # dorgqr builds the complete Q from the k reflectors stored in an r×r array
+        square = np.zeros((r, r))
+        square[:, :m] = qr
+        qr = square
+    Q = lapack.dorgqr(qr[:, :r], tau)[0] if k else np.eye(r)
+    return Q, rank, R, jpvt - 1
 
 
 def _least_squares(C: np.ndarray, d: np.ndarray, damping: float = 0.0):
-    """Least-norm least-squares solution of C z ≈ d (damped: min ‖C z − d‖² + λ²‖z‖²), and a basis
-    of the nullspace of C (one SVD)."""
-    U, s, Vt = np.linalg.svd(C, full_matrices=True)
-    r = _rank(s)
-    gain = s[:r] / (s[:r] ** 2 + damping ** 2)
-    return Vt[:r].T @ ((U[:, :r].T @ d) * gain), Vt[r:].T
+    """Least-norm least-squares solution of C z ≈ d (damped: min ‖C z − d‖² + λ²‖z‖²), and an
+    orthonormal basis of the nullspace of C (one pivoted QR).
+
+    z lies in the row space of C, z = Q1 y, and y solves Rᵀ y ≈ P⁻¹ d (full column rank): a triangular
+    solve when the rows are independent and undamped, otherwise LAPACK's QR least squares (dgels) on
+    [Rᵀ; λ I], which never squares the condition number.
+    """
+    Q, rank, R, perm = _row_space(C)
+    if rank == 0:
+        return np.zeros(C.shape[1]), Q
+    dp = d[perm]
+    if damping == 0.0 and rank == C.shape[0]:
+        y = lapack.dtrtrs(R, dp, lower=0, trans=1)[0]
+    else:
+        L, rhs = np.triu(R).T, dp
+        if damping > 0.0:
+            L = np.vstack([L, damping * np.eye(rank)])
+            rhs = np.concatenate([dp, np.zeros(rank)])
+        y = lapack.dgels(L, rhs)[1][:rank]
+    return Q[:, :rank] @ y, Q[:, rank:]
 
 
 def _level_qp(space: _Subspace, level: Level):
@@ -117,7 +150,7 @@ def _level_qp(space: _Subspace, level: Level):
     r, m = space.free, level.rows
     C = level.A @ space.Z
     Ax0 = level.A @ space.x0
-    H = np.diag(np.r_[np.full(r, _EPS_Z), np.ones(m)])
+    H = np.diag(np.concatenate([np.full(r, _EPS_Z), np.ones(m)]))
     rows = [np.hstack([C, -np.eye(m)])]
     lower = [np.maximum(level.lb - Ax0, -_BIG)]
     upper = [np.minimum(level.ub - Ax0, _BIG)]

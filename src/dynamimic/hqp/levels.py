@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -44,8 +45,9 @@ class Level:
         m = self.A.shape[0]
         if self.lb.shape != (m,) or self.ub.shape != (m,):
             raise HqpInputError(f"{self._label}: A has {m} rows but lb has {self.lb.size} and ub {self.ub.size}")
-        # One pass per array on the usual path (this runs for every level of every control step).
-        if not np.isfinite(self.A).all():
+        # One reduction per array on the usual path (this runs for every level of every control step):
+        # a sum is finite only if every entry is (finite entries of a QP never reach 1e308).
+        if not math.isfinite(self.A.sum()) and not np.isfinite(self.A).all():
             raise HqpInputError(f"{self._label}: A contains NaN or inf")
         if not (self.lb <= self.ub).all():
             if np.isnan(self.lb).any() or np.isnan(self.ub).any():

@@ -26,29 +26,38 @@ class WorkingSetSolver:
         self._keep: dict[tuple[str, int], np.ndarray] = {}
 
     def solve(self, levels: list[Level], n: int) -> Solution:
-        keeps = [self._keep.get((lvl.name, lvl.rows), lvl.is_equality).copy() | lvl.is_equality for lvl in levels]
+        # Only levels with inequality rows are screened (equality rows are always in).
+        screened = [k for k, lvl in enumerate(levels) if not lvl.is_equality.all()]
+        keeps = {k: self._keep.get((levels[k].name, levels[k].rows), levels[k].is_equality) | levels[k].is_equality
+                 for k in screened}
         rounds = 0
         while True:
             rounds += 1
-            sub = [lvl if k.all() else lvl.subset(k) for lvl, k in zip(levels, keeps)]
+            sub = list(levels)
+            for k in screened:
+                if not keeps[k].all():
+                    sub[k] = levels[k].subset(keeps[k])
             sol = solve(sub, n)
             if not sol.ok:
                 return make_solution(levels, sol.x, sol.status, sol.failed_level, sol.message, sol.info)
             added = False
-            for lvl, keep in zip(levels, keeps):
+            for k in screened:
+                lvl, keep = levels[k], keeps[k]
                 Ax = lvl.A @ sol.x
-                violated = ~keep & ((Ax < lvl.lb - FEASIBILITY_TOL * (1 + np.abs(Ax)))
-                                    | (Ax > lvl.ub + FEASIBILITY_TOL * (1 + np.abs(Ax))))
+                tol = FEASIBILITY_TOL * (1 + np.abs(Ax))
+                violated = ~keep & ((Ax < lvl.lb - tol) | (Ax > lvl.ub + tol))
                 if violated.any():
                     keep |= violated
                     added = True
             if not added:
                 break
             if rounds >= self.max_rounds:  # give up screening: every row
-                keeps = [np.ones(lvl.rows, dtype=bool) for lvl in levels]
-        for lvl in levels:
+                keeps = {k: np.ones(levels[k].rows, dtype=bool) for k in screened}
+        for k in screened:
+            lvl = levels[k]
             Ax = lvl.A @ sol.x
             tol = _ACTIVE_TOL * (1 + np.abs(Ax))
             self._keep[(lvl.name, lvl.rows)] = (Ax <= lvl.lb + tol) | (Ax >= lvl.ub - tol)
-        info = dict(sol.info, screening_rounds=rounds)
-        return make_solution(levels, sol.x, info=info)
+        # The sub-hierarchy's slacks are the full one's: the rows left out hold at x (checked above).
+        slacks = [w if len(w) == lvl.rows else lvl.violation(sol.x) for w, lvl in zip(sol.slacks, levels)]
+        return Solution(sol.x, slacks, info=dict(sol.info, screening_rounds=rounds))
