@@ -1,36 +1,54 @@
-"""The balance task: the centre of mass follows the human's, kept inside the support.
+"""The balance task: the centre of mass goes where the human's weight is, over the robot's soles.
 
-A retargeted capture moves its COM with respect to its own feet, and those feet are not exactly where
-the robot's are (a dancer's soles pivot and slide while "in contact"; the robot's stay where they
-landed). Tracking the reference COM as it is pulls the robot's COM out of its support polygon as soon
-as they part (the CMU clips diverged within 1 s that way). So at each step the target c_ref,xy is
-projected into the polygon of the robot's soles in contact, shrunk by `margin` (its velocity and
-acceleration set to zero when projected); c*_z = c_ref,z shifted by the start's floor shift.
+A retargeted capture's COM is not over the robot's soles: the human's feet reach further forward than
+the robot's (CMU subject 5 dances hold the reference COM 20 cm in front of both soles), and a dancer's
+soles pivot and slide while "in contact" where the robot's stay where they landed. Tracking the
+reference COM, even projected into the support polygon, left the COM at the polygon's edge, from where
+no ZMP can bring it back, and the CMU clips fell within 2 s.
 
-(Following c_ref relative to the feet, c_ref + robot feet − reference feet, was tried: on the demo the
-reference feet drift 1 cm during the weight shift, which took the ZMP out of the right foot.)
+So the target is the human's weight distribution carried over to the robot's soles: with two soles in
+contact, the point of the segment between their centres nearest to the reference COM (λ ∈ [0, 1] along
+it: the share of the weight on the second sole), moved across the segment as the reference COM is, by
+ACROSS_LIMIT at most. Before a sole lifts, the target moves onto the
+stance sole (`_weight_shift`), to the nearest point `margin` inside it, and stays there while the
+other is off (the hull of the soles in contact keeps it there). c*_z = c_ref,z shifted by the start's floor shift. Over the
+reference's start blend the x-y target goes from the start's COM to this point; it is finally kept
+`margin` inside the soles' hull.
 """
 
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
 from scipy.spatial import ConvexHull
 
+from ..hqp import Level, solve
 from ..robot.model import RobotModel
 from .reference import ReferenceTrajectory
 from .stack import ContactSchedule
 from .tasks import ComTask, State
 
 
+BALANCE_MARGIN = 0.04  # m: how far inside the soles' hull the COM target is kept
+# m: how far the target may lie off the segment between the soles' centres, as the reference COM does
+# (the demo dance leans 2-5.5 cm forward, as Talos stands; the 20 cm forward lean of CMU subject 5
+# over human feet is not the robot's to copy)
+ACROSS_LIMIT = 0.05
+SHIFT_PREVIEW = 0.6    # s: the weight moves onto the stance sole over this time before the other lifts
+SHIFT_LEAD = 0.1       # s: ... and is there this long before lift-off (the lifting sole's load ramp)
+LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
 class BalanceTask(ComTask):
     def __init__(self, name: str, robot: RobotModel, reference: ReferenceTrajectory,
-                 schedules: list[ContactSchedule], kp: float, z_shift: float, margin: float = 0.04):
+                 schedules: list[ContactSchedule], kp: float, z_shift: float, margin: float = BALANCE_MARGIN):
         super().__init__(name, [1, 1, 1], self._target, kp)
         self.robot, self.reference, self.schedules = robot, reference, schedules
-        self.surfaces = {c.frame: c for c in robot.contacts}
+        self.surfaces = {c.frame: c for c in robot.contacts}   # in the robot's order
         self.z_shift, self.margin = z_shift, margin
         self._state: State | None = None
-        self._hull: tuple | None = None   # (frames, points, hull): the soles barely move while in contact
+        self._hulls: dict[tuple, tuple] = {}   # soles -> (points, hull): they barely move while in contact
+        self._start: np.ndarray | None = None  # the COM's x-y at the first step
 
     def rows(self, t: float, state: State):
         self._state = state
@@ -39,30 +57,82 @@ class BalanceTask(ComTask):
     def _target(self, t: float):
         c, cd, cdd = (np.array(x, dtype=float) for x in self.reference.com_state(t))
         c[2] += self.z_shift
-        frames = [s.frame for s in self.schedules if s.active(t)]
+        frames = tuple(s.frame for s in self.schedules if s.active(t))
         if not frames or self._state is None:
             return c, cd, cdd
-        data = self._state.data
-        robot_pts = []
-        for frame in frames:
-            surface = self.surfaces[frame]
-            M = data.oMf[surface.frame_id]
-            robot_pts.append(surface.vertices @ M.rotation.T + M.translation)
-        points = np.vstack(robot_pts)[:, :2]
-        inside = _project_inside(c[:2], self._support(tuple(frames), points), self.margin)
-        if inside is not None:
-            c[:2] = inside
-            cd[:2] = cdd[:2] = 0.0
+        if self._start is None:
+            self._start = self._state.data.com[0][:2].copy()
+        point = self.reference.blend(t, self._start, self._support_point(t, frames))
+        inside = self._inside(point[0], frames)
+        if inside is None:
+            c[:2], cd[:2], cdd[:2] = point
+        else:  # held where the support allows, at rest
+            c[:2], cd[:2], cdd[:2] = inside, 0.0, 0.0
         return c, cd, cdd
 
+    def _support_point(self, t: float, frames: tuple):
+        """(p, ṗ, p̈): the target's x-y before the start blend and the hull (see the module's doc). The
+        soles stand still while in contact, so the point moves only through λ and the weight shift."""
+        data = self._state.data
+        centres = [(c.vertices.mean(axis=0) @ data.oMf[c.frame_id].rotation.T + data.oMf[c.frame_id].translation)[:2]
+                   for c in self.surfaces.values()]
+        zero = np.zeros(2)
+        if len(centres) == 2:  # the soles' centres, whether in contact or not: no jump at a switch
+            axis = centres[1] - centres[0]
+            scale = max(axis @ axis, 1e-12)
+            c, cd, cdd = self.reference.com_state(t)
+            lam = (c[:2] - centres[0]) @ axis / scale
+            rate, curve = (cd[:2] @ axis / scale, cdd[:2] @ axis / scale) if 0.0 < lam < 1.0 else (0.0, 0.0)
+            point = [centres[0] + float(np.clip(lam, 0.0, 1.0)) * axis, rate * axis, curve * axis]
+            # plus the reference COM's offset across the segment, up to ACROSS_LIMIT
+            normal = np.array([-axis[1], axis[0]]) / np.sqrt(scale)
+            across = (c[:2] - centres[0]) @ normal
+            if abs(across) < ACROSS_LIMIT:
+                point = [point[0] + across * normal, point[1] + (cd[:2] @ normal) * normal,
+                         point[2] + (cdd[:2] @ normal) * normal]
+            else:
+                point[0] = point[0] + np.sign(across) * ACROSS_LIMIT * normal
+        else:
+            point = (np.mean(centres, axis=0), zero, zero)
+        (share, rate, curve), stance = self._weight_shift(t, frames)
+        if share > 0.0:  # towards the nearest point `margin` inside the stance soles
+            goal = self._inside(point[0], stance)
+            if goal is not None:
+                p, v, a = point
+                gap = goal - p
+                point = (p + share * gap, (1.0 - share) * v + rate * gap, (1.0 - share) * a - 2.0 * rate * v + curve * gap)
+        return point
+
+    def _weight_shift(self, t: float, frames: tuple) -> tuple[tuple, tuple]:
+        """Before a sole lifts (the others staying), the share in [0, 1] of the target moved onto the
+        stance soles with its two rates, and those soles. The share rises smoothly over SHIFT_PREVIEW s
+        and is complete SHIFT_LEAD s before lift-off: a COM still between the feet when one lifts is
+        outside the support, and kp·(distance) asks for more than the ZMP can give."""
+        lifting = [s for s in self.schedules if s.frame in frames and s.window_at(t).end - t < SHIFT_PREVIEW]
+        if len(lifting) != 1 or len(frames) < 2:
+            return (0.0, 0.0, 0.0), ()
+        span = SHIFT_PREVIEW - SHIFT_LEAD
+        u = (t - (lifting[0].window_at(t).end - SHIFT_PREVIEW)) / span
+        stance = tuple(f for f in frames if f != lifting[0].frame)
+        if u >= 1.0:
+            return (1.0, 0.0, 0.0), stance
+        u = max(u, 0.0)
+        return (u * u * (3.0 - 2.0 * u), 6.0 * u * (1.0 - u) / span, (6.0 - 12.0 * u) / span ** 2), stance
+
+    def _inside(self, p: np.ndarray, frames: tuple) -> np.ndarray | None:
+        """p projected `margin` inside the hull of these soles (None when it already is)."""
+        data = self._state.data
+        points = np.vstack([self.surfaces[f].vertices @ data.oMf[self.surfaces[f].frame_id].rotation.T
+                            + data.oMf[self.surfaces[f].frame_id].translation for f in frames])[:, :2]
+        return _project_inside(p, self._support(frames, points), self.margin)
 
     def _support(self, frames: tuple, points: np.ndarray) -> ConvexHull:
-        """The hull of the soles' vertices, recomputed when the contacts change or a vertex has moved
-        more than HULL_TOLERANCE from where it was (a contact's drift is a fraction of a millimetre)."""
-        if (self._hull is None or self._hull[0] != frames or self._hull[1].shape != points.shape
-                or np.abs(self._hull[1] - points).max() > HULL_TOLERANCE):
-            self._hull = (frames, points, ConvexHull(points))
-        return self._hull[2]
+        """The hull of the soles' vertices, recomputed when a vertex has moved more than HULL_TOLERANCE
+        from where it was (a contact's drift is a fraction of a millimetre)."""
+        cached = self._hulls.get(frames)
+        if cached is None or np.abs(cached[0] - points).max() > HULL_TOLERANCE:
+            cached = self._hulls[frames] = (points, ConvexHull(points))
+        return cached[1]
 
 
 HULL_TOLERANCE = 5e-4  # m
@@ -98,3 +168,46 @@ def _project_inside(p: np.ndarray, hull: ConvexHull, margin: float) -> np.ndarra
                 hi = mid
         q = centre + lo * (p - centre)
     return q
+
+
+def over_the_soles(robot: RobotModel, q: np.ndarray, frame_ids: list[int], margin: float = BALANCE_MARGIN) -> np.ndarray:
+    """q moved so that the ground projection of its COM lies `margin` inside the hull of the given
+    soles, which stay where they are: the least motion (velocity metric) within the joint limits.
+
+    A retargeted capture can start with the COM 20 cm in front of both soles (CMU 05_09, 05_12: the
+    performer leans over feet that the robot's shorter soles do not reach); the loop starts at rest, so
+    a start outside the support falls from the first step. Solved by Gauss-Newton steps on the strict
+    hierarchy soles ≺ joint limits ≺ COM ≺ least motion. Returns q unchanged when the COM is inside.
+    """
+    if not frame_ids:
+        return q
+    model, data = robot.model, robot.model.createData()
+    pin.framesForwardKinematics(model, data, q)
+    anchors = [data.oMf[f].copy() for f in frame_ids]
+    soles = [c for c in robot.contacts if c.frame_id in frame_ids]
+    hull = ConvexHull(np.vstack([c.vertices @ M.rotation.T + M.translation for c, M in zip(soles, anchors)])[:, :2])
+    q = q.copy()
+    nv = model.nv
+    for _ in range(50):
+        com = pin.centerOfMass(model, data, q)
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        e_soles = np.concatenate([np.concatenate([data.oMf[f].translation - M.translation,
+                                                  pin.log3(data.oMf[f].rotation @ M.rotation.T)])
+                                  for f, M in zip(frame_ids, anchors)])
+        target = _project_inside(com[:2], hull, margin)
+        if target is None and np.abs(e_soles).max() < 1e-8:
+            return q
+        # aim a hair deeper inside, and move at most 5 cm a step (the rows are linearised)
+        target = _project_inside(com[:2], hull, margin + 1e-3)
+        step = np.zeros(2) if target is None else target - com[:2]
+        step *= min(1.0, 0.05 / max(np.linalg.norm(step), 1e-12))
+        J_soles = np.vstack([pin.getFrameJacobian(model, data, f, LWA) for f in frame_ids])
+        limits = np.zeros((nv - 6, nv))
+        limits[:, 6:] = np.eye(nv - 6)
+        levels = [Level.equality(J_soles, -e_soles, "soles"),
+                  Level(limits, robot.q_lower[7:] - q[7:], robot.q_upper[7:] - q[7:], "joint limits"),
+                  Level.equality(pin.jacobianCenterOfMass(model, data, q)[:2], step, "com"),
+                  Level.equality(np.eye(nv), np.zeros(nv), "least motion")]
+        q = pin.integrate(model, q, solve(levels, nv).x)
+    raise RuntimeError(f"robot {robot.name}: no configuration found with the COM over the soles in contact")

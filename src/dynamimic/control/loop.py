@@ -13,12 +13,13 @@ from tqdm import tqdm
 from ..errors import InputError
 from ..io import write_npz
 from ..robot.model import RobotModel
-from .balance import BalanceTask
+from .balance import BalanceTask, over_the_soles
 from .contacts import flat_on_floor
 from .inverse_dynamics import PHYSICAL_TOL, DynamicsOptions, InverseDynamics
 from .reference import ReferenceTrajectory
 from .stack import ContactSchedule, Stack, Window
-from .tasks import OperationalTask, PostureTask
+from .swing import SwingTask
+from .tasks import PostureTask
 
 POSTURE_PRIORITY = 100.0
 BALANCE_PRIORITY = 60.0
@@ -127,7 +128,7 @@ def default_stack(robot: RobotModel, reference: ReferenceTrajectory, posture_kp:
         stack.add(BalanceTask("balance:com", robot, reference, schedules, balance_kp,
                               floor_shift(robot, reference, stack)), balance_priority)
     for schedule in schedules:
-        add_swing_task(stack, robot, reference, schedule, swing_kp, swing_priority)
+        add_swing_task(stack, robot, reference, schedule, schedules, swing_kp, swing_priority)
     return stack
 
 
@@ -139,13 +140,14 @@ def contact_schedules(robot: RobotModel, reference: ReferenceTrajectory) -> list
 
 
 def add_swing_task(stack: Stack, robot: RobotModel, reference: ReferenceTrajectory, schedule: ContactSchedule,
-                   kp: float = 400.0, priority: float = SWING_FOOT_PRIORITY) -> None:
-    """Track the sole's reference trajectory (6D) while its contact is off."""
+                   schedules: list[ContactSchedule], kp: float = 400.0, priority: float = SWING_FOOT_PRIORITY) -> None:
+    """Track the sole's reference trajectory (6D) while its contact is off, stepping relative to the
+    other soles of `schedules` (swing.SwingTask)."""
     frame_id = robot.frame_id(schedule.frame)
     off = _complement(schedule.windows, reference.duration)
     if off:
-        task = OperationalTask(f"swing:{schedule.frame}", frame_id, [1] * 6,
-                               lambda t: reference.frame_state(frame_id, t), kp)
+        stance = {robot.frame_id(s.frame): s for s in schedules if s.frame != schedule.frame}
+        task = SwingTask(f"swing:{schedule.frame}", frame_id, schedule, reference, stance, kp)
         stack.tasks = [e for e in stack.tasks if e.task.name != task.name]
         stack.add(task, priority, off)
 
@@ -170,9 +172,10 @@ def floor_shift(robot: RobotModel, reference: ReferenceTrajectory, stack: Stack)
 def start_configuration(robot: RobotModel, reference: ReferenceTrajectory, stack: Stack) -> np.ndarray:
     """The first reference configuration with the soles in contact at the start put flat on z = 0
     (see contacts.flat_on_floor: the first frames of a retargeted capture can hold a foot 60° off flat
-    while "in contact", and the retargeting's floor is a median over the stance phases)."""
+    while "in contact", and the retargeting's floor is a median over the stance phases), then with its
+    COM moved over them (balance.over_the_soles: the loop starts at rest, and must start balanced)."""
     frames = [robot.frame_id(c.frame) for c in stack.contacts if c.active(0.0)]
-    return flat_on_floor(robot, reference.configuration(0.0), frames)
+    return over_the_soles(robot, flat_on_floor(robot, reference.configuration(0.0), frames), frames)
 
 
 def run_inverse_dynamics(robot: RobotModel, reference: ReferenceTrajectory, stack: Stack,

@@ -72,18 +72,12 @@ class ReferenceTrajectory:
         t = self._clip(t)
         if self._last is None or self._last[0] != t:
             x0 = self._origin("joints", self._joints.value(0.0), lambda q: q[7:])
-            self._last = (t, self._blend(t, x0, self._joints.state(t)))
+            self._last = (t, self.blend(t, x0, self._joints.state(t)))
         return self._last[1]
 
-    def _blend(self, t: float, x0, state):
-        if t >= self.start_blend:
-            return state
-        u = t / self.start_blend
-        s = u ** 3 * (10 - 15 * u + 6 * u * u)
-        ds = 30 * u * u * (1 - u) ** 2 / self.start_blend
-        dds = 60 * u * (1 - u) * (1 - 2 * u) / self.start_blend ** 2
-        x, xd, xdd = state
-        return x0 + s * (x - x0), s * xd + ds * (x - x0), s * xdd + 2 * ds * xd + dds * (x - x0)
+    def blend(self, t: float, x0, state):
+        """(x, ẋ, ẍ) of a target blended from its start value x0 to `state` over the start blend."""
+        return min_jerk_blend(t, self.start_blend, x0, state)
 
     def configuration(self, t: float) -> np.ndarray:
         """The full reference configuration at t: free flyer from the nearest earlier sample, joints splined."""
@@ -104,7 +98,7 @@ class ReferenceTrajectory:
             self._com = Spline(self.t, _com_positions(self.robot, self.reference.q))
         t = self._clip(t)
         x0 = self._origin("com", self._com.value(0.0), lambda q: _com_positions(self.robot, q[None])[0])
-        return self._blend(t, x0, self._com.state(t))
+        return self.blend(t, x0, self._com.state(t))
 
     def frame_state(self, frame_id: int, t: float):
         """(x_o, ẋ_o, ẍ_o) at t, 6-vectors (position, roll-pitch-yaw)."""
@@ -118,7 +112,19 @@ class ReferenceTrajectory:
             return pose
 
         x0 = self._origin(("frame", frame_id), at_zero, pose_at_start)
-        return self._blend(t, x0, s.state(t))
+        return self.blend(t, x0, s.state(t))
+
+
+def min_jerk_blend(t: float, duration: float, x0, state):
+    """x0 + s(t) (x(t) − x0) and its derivatives, s a minimum-jerk rise from 0 to 1 over `duration`."""
+    if t >= duration:
+        return state
+    u = t / duration
+    s = u ** 3 * (10 - 15 * u + 6 * u * u)
+    ds = 30 * u * u * (1 - u) ** 2 / duration
+    dds = 60 * u * (1 - u) * (1 - 2 * u) / duration ** 2
+    x, xd, xdd = state
+    return x0 + s * (x - x0), s * xd + ds * (x - x0), s * xdd + 2 * ds * xd + dds * (x - x0)
 
 
 class Spline:

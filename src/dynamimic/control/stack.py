@@ -47,6 +47,10 @@ class ContactSchedule:
     def active(self, t: float) -> bool:
         return any(w.contains(t) for w in self.windows)
 
+    def window_at(self, t: float) -> Window | None:
+        """The contact window that contains t, if any."""
+        return next((w for w in self.windows if w.contains(t)), None)
+
     def load_share(self, t: float, transition: float, t_end: float) -> float:
         """Share in [0, 1] of the full load the sole may carry at t: 0 → 1 over `transition` after
         landing and 1 → 0 before lifting (smoothstep), so that a switch moves the weight, not a jump

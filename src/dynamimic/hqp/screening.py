@@ -39,7 +39,11 @@ class WorkingSetSolver:
                     sub[k] = levels[k].subset(keeps[k])
             sol = solve(sub, n)
             if not sol.ok:
-                return make_solution(levels, sol.x, sol.status, sol.failed_level, sol.message, sol.info)
+                # Without screening: the answer is then the full hierarchy's up to the failed level (the
+                # screened one's may break a row it left out), and the failure may not recur.
+                sol = solve(levels, n)
+                return sol if sol.ok else make_solution(levels, sol.x, sol.status, sol.failed_level,
+                                                        sol.message, dict(sol.info, screening_rounds=rounds))
             added = False
             for k in screened:
                 lvl, keep = levels[k], keeps[k]

@@ -1,0 +1,100 @@
+"""The start put over the soles, the balance target's weight shift, and the swing foot's landing."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+from scipy.spatial import ConvexHull
+
+from dynamimic.control import ReferenceTrajectory
+from dynamimic.control.balance import BALANCE_MARGIN, SHIFT_LEAD, SHIFT_PREVIEW, BalanceTask, over_the_soles
+from dynamimic.control.contacts import flat_on_floor
+from dynamimic.control.reference import standing_reference
+from dynamimic.control.stack import ContactSchedule, Window
+from dynamimic.control.swing import SwingTask
+from dynamimic.control.tasks import State
+
+
+def sole_points(robot, data, frames):
+    return np.vstack([c.vertices @ data.oMf[c.frame_id].rotation.T + data.oMf[c.frame_id].translation
+                      for c in robot.contacts if c.frame in frames])[:, :2]
+
+
+def depth_inside(point, points) -> float:
+    """How far the point lies inside the hull of the points (negative outside)."""
+    eq = ConvexHull(points).equations
+    return float(-(eq[:, :2] @ point + eq[:, 2]).max())
+
+
+def state_at(robot, q, t=0.0) -> State:
+    data = robot.model.createData()
+    v = np.zeros(robot.nv)
+    pin.computeAllTerms(robot.model, data, q, v)
+    pin.updateFramePlacements(robot.model, data)
+    pin.centerOfMass(robot.model, data, q, v)
+    return State(t, q, v, robot.model, data)
+
+
+def test_a_start_leaning_out_of_its_soles_is_moved_over_them_and_they_stay(talos):
+    q = talos.q_reference.copy()
+    for joint in ("leg_left_5_joint", "leg_right_5_joint"):   # ankle pitch: the soles turn under a leaning body
+        q[talos.joint_q_index(joint)] += 0.5
+    frames = [c.frame_id for c in talos.contacts]
+    q = flat_on_floor(talos, q, frames)
+    before = state_at(talos, q)
+    points = sole_points(talos, before.data, [c.frame for c in talos.contacts])
+    assert depth_inside(before.data.com[0][:2], points) < -0.05   # more than 5 cm outside the support
+
+    moved = over_the_soles(talos, q, frames)
+    after = state_at(talos, moved)
+    assert depth_inside(after.data.com[0][:2], points) >= BALANCE_MARGIN - 1e-6
+    for f in frames:
+        assert np.allclose(after.data.oMf[f].homogeneous, before.data.oMf[f].homogeneous, atol=1e-7)
+    assert np.all(moved[7:] >= talos.q_lower[7:] - 1e-9) and np.all(moved[7:] <= talos.q_upper[7:] + 1e-9)
+    assert np.array_equal(over_the_soles(talos, moved, frames), moved)   # already inside: nothing to do
+
+
+def test_balance_target_moves_onto_the_stance_sole_before_the_other_lifts(talos):
+    reference = ReferenceTrajectory(standing_reference(talos, 3.0), talos)
+    lift = 1.5
+    left, right = (c.frame for c in talos.contacts)
+    schedules = [ContactSchedule(left, [Window(-np.inf, lift), Window(2.2, np.inf)]),
+                 ContactSchedule(right, [Window(-np.inf, np.inf)])]
+    task = BalanceTask("balance", talos, reference, schedules, 100.0, 0.0)
+    state = state_at(talos, reference.configuration(0.0))
+    task.rows(0.0, state)
+    times = np.arange(0.6, lift, 1e-3)
+    targets = np.array([task.target(t)[0][:2] for t in times])
+    both = sole_points(talos, state.data, [left, right])
+    stance = sole_points(talos, state.data, [right])
+    # before the preview, between the soles (where the reference COM is); at lift-off minus the lead,
+    # `margin` inside the stance sole; in between, no jump
+    assert np.linalg.norm(targets[0] - reference.com_state(0.6)[0][:2]) < 1e-9
+    assert depth_inside(targets[0], both) > BALANCE_MARGIN
+    done = times >= lift - SHIFT_LEAD
+    assert all(depth_inside(p, stance) >= BALANCE_MARGIN - 1e-9 for p in targets[done])
+    assert np.abs(np.diff(targets, axis=0)).max() < 1e-3
+    assert np.allclose(targets[times < lift - SHIFT_PREVIEW], targets[0])
+
+
+def test_swing_target_starts_at_the_foot_and_lands_flat_where_the_reference_steps(talos):
+    reference = ReferenceTrajectory(standing_reference(talos, 3.0), talos)
+    left, right = talos.contacts
+    lift, land = 1.0, 1.6
+    schedule = ContactSchedule(left.frame, [Window(-np.inf, lift), Window(land, np.inf)])
+    stance = {right.frame_id: ContactSchedule(right.frame, [Window(-np.inf, np.inf)])}
+    task = SwingTask("swing", left.frame_id, schedule, reference, stance, 400.0)
+    q = reference.configuration(0.0)
+    q[talos.joint_q_index("leg_left_3_joint")] -= 0.2   # the left foot off the floor and tilted
+    state = state_at(talos, q, lift + 1e-3)
+    task.rows(lift + 1e-3, state)
+    M = state.data.oMf[left.frame_id]
+    start = task.target(lift + 1e-3)[0]
+    assert np.allclose(start[:3], M.translation, atol=1e-9)
+    assert np.allclose(pin.rpy.rpyToMatrix(*start[3:]), M.rotation, atol=1e-9)
+    assert M.translation[2] > 0.01
+    end, rate, _ = task.target(land)
+    step = reference.frame_state(left.frame_id, land)[0][:2] - reference.frame_state(right.frame_id, lift)[0][:2]
+    assert np.allclose(end[:2], state.data.oMf[right.frame_id].translation[:2] + step, atol=1e-9)
+    assert abs(end[2]) < 1e-12 and np.abs(end[3:5]).max() < 1e-12
+    assert np.abs(rate).max() < 1e-12   # it lands at rest
