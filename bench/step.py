@@ -3,7 +3,7 @@
 1. standing: Talos in half_sitting, both soles in contact, dynamimic's default stack (dynamics ≺
    contacts ≺ contact forces ≺ limits ≺ balance ≺ posture ≺ rest, strict) against TSID 1.7.1 on the same
    robot, contacts (same vertices, μ) and tasks (COM + posture, weighted), both integrated 2 s at 1 kHz;
-2. the demo dance and a shared CMU clip (cmu_05_12_dance), the first seconds of each: median / p95 step
+2. the demo dance and a shared CMU clip (cmu_05_02_dance), the first seconds of each: median / p95 step
    time and the real-time factor of the whole loop (or where the motion diverged).
 
 TSID runs in its own environment (.venv-tsid, made by bench/setup_tsid.sh); without it the TSID
@@ -35,7 +35,7 @@ from dynamimic.robot import load_robot  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 TSID_PYTHON = REPO / ".venv-tsid" / "bin" / "python"
-CLIP = REPO.parent / "shared" / "data" / "mocap" / "cmu_05_12_dance.bvh"
+CLIP = REPO.parent / "shared" / "data" / "mocap" / "cmu_05_02_dance.bvh"
 CLIP_SECONDS = 4.0
 STANDING_SECONDS = 2.0
 POSTURE_KP = 100.0

@@ -227,3 +227,23 @@ def test_a_step_that_breaks_the_physics_stops_the_run(talos, monkeypatch):
     monkeypatch.setattr(WorkingSetSolver, "solve", broken)
     with pytest.raises(DivergenceError, match="breaks the dynamics, contact or force rows"):
         run_inverse_dynamics(talos, reference, default_stack(talos, reference))
+
+
+@pytest.mark.parametrize("clip", ["cmu_05_02_dance.bvh", "cmu_05_09_dance.bvh"])
+def test_the_first_seconds_of_two_cmu_dances_run_through_physically(clip, talos):
+    """Two shared dances whose retargeted start leans 15-20 cm in front of turned-out soles (they fell
+    within 0.2-0.8 s before the start was put over the soles and the balance target followed the weight
+    share): the first 4 s run with no HQP failure and the physics holds. (Later both still fall, at
+    5-6 s: see the notes of issue 4.)"""
+    from conftest import MOCAP_DIR, require_shared_data
+    from dynamimic.mocap import load_mocap
+    from dynamimic.retarget.cache import cached_retarget
+
+    require_shared_data()
+    path = MOCAP_DIR / clip
+    reference, _, _ = cached_retarget(load_mocap(path), talos, path, None)
+    trajectory = ReferenceTrajectory(reference, talos)
+    motion = run_inverse_dynamics(talos, trajectory, default_stack(talos, trajectory), duration=4.0, progress=False)
+    assert motion.hqp_failures == 0
+    check_physics(motion, talos, stride=50)
+    assert motion.q[:, 2].min() > 0.8 * motion.q[0, 2]   # the base never sinks: the robot stays up

@@ -211,9 +211,10 @@ def run_inverse_dynamics(robot: RobotModel, reference: ReferenceTrajectory, stac
         res = idyn.step(t, q, v)
         times[k] = time.perf_counter() - start
         if res.physical_violation > PHYSICAL_TOL:
-            raise DivergenceError(f"the HQP failed at t = {t:.3f} s ({res.solution.message or res.solution.status}): "
-                                  f"its answer breaks the dynamics, contact or force rows by {res.physical_violation:.2g}, "
-                                  "so no physical step exists for the stack here")
+            cause = (f"the HQP failed ({res.solution.message})" if not res.solution.ok else
+                     "the HQP's answer (reported optimal)")
+            raise DivergenceError(f"at t = {t:.3f} s {cause} breaks the dynamics, contact or force rows by "
+                                  f"{res.physical_violation:.2g}, so no physical step exists for the stack here")
         failures += not res.solution.ok
         out["q"][k], out["v"][k], out["a"][k], out["tau"][k] = q, v, res.a, res.tau
         out["com"][k] = idyn.data.com[0]
