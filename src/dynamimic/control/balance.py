@@ -62,7 +62,7 @@ class BalanceTask(ComTask):
             return c, cd, cdd
         if self._start is None:
             self._start = self._state.data.com[0][:2].copy()
-        point = self.reference.blend(t, self._start, self._support_point(t, frames))
+        point = self.reference.blend(t, self._start, self._support_point(t, frames, (c, cd, cdd)))
         inside = self._inside(point[0], frames)
         if inside is None:
             c[:2], cd[:2], cdd[:2] = point
@@ -70,9 +70,10 @@ class BalanceTask(ComTask):
             c[:2], cd[:2], cdd[:2] = inside, 0.0, 0.0
         return c, cd, cdd
 
-    def _support_point(self, t: float, frames: tuple):
-        """(p, ṗ, p̈): the target's x-y before the start blend and the hull (see the module's doc). The
-        soles stand still while in contact, so the point moves only through λ and the weight shift."""
+    def _support_point(self, t: float, frames: tuple, com: tuple):
+        """(p, ṗ, p̈): the target's x-y before the start blend and the hull (see the module's doc), from the
+        reference COM's (c, ċ, c̈) `com`. The soles stand still while in contact, so the point moves only
+        through λ and the weight shift."""
         data = self._state.data
         centres = [(c.vertices.mean(axis=0) @ data.oMf[c.frame_id].rotation.T + data.oMf[c.frame_id].translation)[:2]
                    for c in self.surfaces.values()]
@@ -80,7 +81,7 @@ class BalanceTask(ComTask):
         if len(centres) == 2:  # the soles' centres, whether in contact or not: no jump at a switch
             axis = centres[1] - centres[0]
             scale = max(axis @ axis, 1e-12)
-            c, cd, cdd = self.reference.com_state(t)
+            c, cd, cdd = com
             lam = (c[:2] - centres[0]) @ axis / scale
             rate, curve = (cd[:2] @ axis / scale, cdd[:2] @ axis / scale) if 0.0 < lam < 1.0 else (0.0, 0.0)
             point = [centres[0] + float(np.clip(lam, 0.0, 1.0)) * axis, rate * axis, curve * axis]

@@ -106,6 +106,7 @@ class InverseDynamics:
         self.force_unit = self.weight / sum(len(c.vertices) for c in robot.contacts)
         nv = self.model.nv
         self._zero = np.zeros(nv)
+        self._rest: dict[int, Level] = {}
         tau_max = self.model.effortLimit[6:]
         self._torque_rows = np.flatnonzero(np.isfinite(tau_max) & (tau_max > 0))
         self._tau_max = tau_max[self._torque_rows] * options.torque_margin
@@ -199,9 +200,11 @@ class InverseDynamics:
                                          self.options.task_damping))
         # Lowest level: where the tasks leave the motion free, the robot does not accelerate. Without it
         # the least-norm tie-break would trade ‖f‖ for ‖q̈‖ and let a task-free robot sag.
-        rest = np.zeros((nv, n))
-        rest[:, :nv] = np.eye(nv)
-        levels.append(Level.equality(rest, np.zeros(nv), "rest"))
+        if n not in self._rest:  # constant for a number of force variables
+            rest = np.zeros((nv, n))
+            rest[:, :nv] = np.eye(nv)
+            self._rest[n] = Level.equality(rest, np.zeros(nv), "rest")
+        levels.append(self._rest[n])
         return levels
 
     def _limit_levels(self, state: State, dyn_A: np.ndarray, b: np.ndarray, n: int) -> list[Level]:
