@@ -6,14 +6,13 @@ soles pivot and slide while "in contact" where the robot's stay where they lande
 reference COM, even projected into the support polygon, left the COM at the polygon's edge, from where
 no ZMP can bring it back, and the CMU clips fell within 2 s.
 
-So the target is the human's weight distribution carried over to the robot's soles: with two soles in
-contact, the point of the segment between their centres nearest to the reference COM (λ ∈ [0, 1] along
-it: the share of the weight on the second sole), moved across the segment as the reference COM is, by
-ACROSS_LIMIT at most. Before a sole lifts, the target moves onto the
-stance sole (`_weight_shift`), to the nearest point `margin` inside it, and stays there while the
-other is off (the hull of the soles in contact keeps it there). c*_z = c_ref,z shifted by the start's floor shift. Over the
-reference's start blend the x-y target goes from the start's COM to this point; it is finally kept
-`margin` inside the soles' hull.
+So the target is the human's weight distribution carried over to the robot's soles: the point of the
+segment between the two soles' centres nearest to the reference COM (λ ∈ [0, 1] along it: the share of
+the weight on the second sole), moved across the segment as the reference COM is, by ACROSS_LIMIT at
+most. Before a sole lifts, the target moves onto the stance sole, to the nearest point `margin` inside
+it (`_weight_shift`), and the hull of the soles in contact keeps it there while the other is off. Over
+the reference's start blend the x-y target goes from the start's COM to this point; it is always kept
+`margin` inside the hull of the soles in contact. c*_z = c_ref,z shifted by the start's floor shift.
 """
 
 from __future__ import annotations
@@ -95,13 +94,14 @@ class BalanceTask(ComTask):
                 point[0] = point[0] + np.sign(across) * ACROSS_LIMIT * normal
         else:
             point = (np.mean(centres, axis=0), zero, zero)
-        (share, rate, curve), stance = self._weight_shift(t, frames)
-        if share > 0.0:  # towards the nearest point `margin` inside the stance soles
+        (share, share_rate, share_curve), stance = self._weight_shift(t, frames)
+        if share > 0.0:  # towards the nearest point `margin` inside the stance soles (taken as still)
             goal = self._inside(point[0], stance)
             if goal is not None:
                 p, v, a = point
                 gap = goal - p
-                point = (p + share * gap, (1.0 - share) * v + rate * gap, (1.0 - share) * a - 2.0 * rate * v + curve * gap)
+                point = (p + share * gap, (1.0 - share) * v + share_rate * gap,
+                         (1.0 - share) * a - 2.0 * share_rate * v + share_curve * gap)
         return point
 
     def _weight_shift(self, t: float, frames: tuple) -> tuple[tuple, tuple]:
@@ -109,12 +109,13 @@ class BalanceTask(ComTask):
         stance soles with its two rates, and those soles. The share rises smoothly over SHIFT_PREVIEW s
         and is complete SHIFT_LEAD s before lift-off: a COM still between the feet when one lifts is
         outside the support, and kp·(distance) asks for more than the ZMP can give."""
-        lifting = [s for s in self.schedules if s.frame in frames and s.window_at(t).end - t < SHIFT_PREVIEW]
+        ends = {s.frame: s.window_at(t).end for s in self.schedules if s.frame in frames}
+        lifting = [f for f, end in ends.items() if end - t < SHIFT_PREVIEW]
         if len(lifting) != 1 or len(frames) < 2:
             return (0.0, 0.0, 0.0), ()
         span = SHIFT_PREVIEW - SHIFT_LEAD
-        u = (t - (lifting[0].window_at(t).end - SHIFT_PREVIEW)) / span
-        stance = tuple(f for f in frames if f != lifting[0].frame)
+        u = (t - (ends[lifting[0]] - SHIFT_PREVIEW)) / span
+        stance = tuple(f for f in frames if f != lifting[0])
         if u >= 1.0:
             return (1.0, 0.0, 0.0), stance
         u = max(u, 0.0)

@@ -3,7 +3,7 @@
 The solution set of the levels solved so far is kept as an affine subspace x = x0 + Z z (Z has
 orthonormal columns) intersected with the held inequality rows. Each level is then solved on z:
 
-* equality-only level, held inequalities still satisfied: least squares on A Z through one SVD; the
+* equality-only level, held inequalities still satisfied: least squares on A Z through one pivoted QR; the
   level's rows are then fixed, which shrinks Z to the nullspace of A Z;
 * inequality level already satisfied at x0: nothing to solve, its rows join the held inequalities;
 * otherwise a QP in (z, w) with daqp (w the violations of this level's rows), then equality rows and
@@ -16,7 +16,7 @@ in the rare case where every solver failed that step and x is the last level's o
 Exactness: the QP stages carry a proximal term ε‖z‖² (slacks have unit weight) with ε = 1e-8, raised
 to 1e-6 then 1e-4, and finally handed to ProxQP, only when daqp fails on a degenerate level. Slack
 norms agree with the exact cascade to about 1e-7 of the problem's scale (the tests hold 1e-4 relative,
-for the raised-ε cases). Rank decisions keep singular values above 1e-9 · max(1, σ_max).
+for the raised-ε cases). Rank decisions keep the pivoted R's diagonal above 1e-9 · max(1, |R_00|).
 """
 
 from __future__ import annotations
@@ -215,7 +215,7 @@ def solve(levels: list[Level], n: int | None = None) -> Solution:
             group = _equality_run(levels, k)
             # Only the leading run of equality levels is tried jointly (in the inverse dynamics:
             # dynamics + contacts, always compatible); task levels below usually conflict, and a failed
-            # attempt costs one SVD for nothing.
+            # attempt costs one QR for nothing.
             if try_merge and len(group) > 1 and sum(lvl.rows for lvl in group) <= space.free:
                 if _solve_jointly(space, group):
                     merged_until = k + len(group) - 1
@@ -261,7 +261,7 @@ def _equality_run(levels: list[Level], k: int) -> list[Level]:
 
 
 def _solve_jointly(space: _Subspace, group: list[Level]) -> bool:
-    """Solve consecutive equality levels with one SVD when they are compatible (each is met exactly, so
+    """Solve consecutive equality levels with one QR when they are compatible (each is met exactly, so
     the joint solution set is the cascade's); False, with nothing changed, when they conflict."""
     A = np.vstack([lvl.A for lvl in group])
     b = np.concatenate([lvl.lb for lvl in group])
