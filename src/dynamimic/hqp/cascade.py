@@ -102,7 +102,8 @@ def _row_space(C: np.ndarray):
 
     The rank keeps the diagonal entries of R above 1e-9 · max(1, |R_00|) (column pivoting makes them
     decreasing). Straight LAPACK calls: this runs a few times per control step, where numpy's SVD cost
-    4-8x as much and its wrappers' checks more than the factorisation itself on these sizes.
+    1.5-2.5x as much (the factorisation alone 9x at 90×50), and numpy's wrappers' checks more than the
+    factorisation itself on these sizes.
     """
     m, r = C.shape
     qr, jpvt, tau, _, _ = lapack.dgeqp3(C.T)
