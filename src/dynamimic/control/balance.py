@@ -44,9 +44,10 @@ class BalanceTask(ComTask):
         super().__init__(name, [1, 1, 1], self._target, kp)
         self.robot, self.reference, self.schedules = robot, reference, schedules
         self.surfaces = {c.frame: c for c in robot.contacts}   # in the robot's order
+        self._centroids = {c.frame: c.vertices.mean(axis=0) for c in robot.contacts}   # sole frame
         self.z_shift, self.margin = z_shift, margin
         self._state: State | None = None
-        self._hulls: dict[tuple, tuple] = {}   # soles -> (points, hull): they barely move while in contact
+        self._hulls: dict[tuple, tuple] = {}   # soles -> (placements, hull): they barely move in contact
         self._start: np.ndarray | None = None  # the COM's x-y at the first step
 
     def rows(self, t: float, state: State):
@@ -74,7 +75,7 @@ class BalanceTask(ComTask):
         reference COM's (c, ċ, c̈) `com`. The soles stand still while in contact, so the point moves only
         through λ and the weight shift."""
         data = self._state.data
-        centres = [(c.vertices.mean(axis=0) @ data.oMf[c.frame_id].rotation.T + data.oMf[c.frame_id].translation)[:2]
+        centres = [(data.oMf[c.frame_id].rotation @ self._centroids[c.frame] + data.oMf[c.frame_id].translation)[:2]
                    for c in self.surfaces.values()]
         zero = np.zeros(2)
         if len(centres) == 2:  # the soles' centres, whether in contact or not: no jump at a switch
@@ -123,17 +124,17 @@ class BalanceTask(ComTask):
 
     def _inside(self, p: np.ndarray, frames: tuple) -> np.ndarray | None:
         """p projected `margin` inside the hull of these soles (None when it already is)."""
-        data = self._state.data
-        points = np.vstack([self.surfaces[f].vertices @ data.oMf[self.surfaces[f].frame_id].rotation.T
-                            + data.oMf[self.surfaces[f].frame_id].translation for f in frames])[:, :2]
-        return _project_inside(p, self._support(frames, points), self.margin)
+        return _project_inside(p, self._support(frames), self.margin)
 
-    def _support(self, frames: tuple, points: np.ndarray) -> ConvexHull:
-        """The hull of the soles' vertices, recomputed when a vertex has moved more than HULL_TOLERANCE
-        from where it was (a contact's drift is a fraction of a millimetre)."""
+    def _support(self, frames: tuple) -> ConvexHull:
+        """The hull of the soles' vertices, recomputed when a sole has moved (its placement's entries)
+        more than HULL_TOLERANCE from where it was: a contact's drift is a fraction of a millimetre."""
+        data = self._state.data
+        placements = np.array([data.oMf[self.surfaces[f].frame_id].homogeneous[:3] for f in frames])
         cached = self._hulls.get(frames)
-        if cached is None or np.abs(cached[0] - points).max() > HULL_TOLERANCE:
-            cached = self._hulls[frames] = (points, ConvexHull(points))
+        if cached is None or np.abs(cached[0] - placements).max() > HULL_TOLERANCE:
+            points = np.vstack([self.surfaces[f].vertices @ M[:, :3].T + M[:, 3] for f, M in zip(frames, placements)])
+            cached = self._hulls[frames] = (placements, ConvexHull(points[:, :2]))
         return cached[1]
 
 

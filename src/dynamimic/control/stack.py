@@ -62,7 +62,7 @@ class ContactSchedule:
                     return 1.0
                 after = np.inf if w.start <= 0.0 else (t - w.start) / span
                 before = np.inf if w.end >= t_end else (w.end - t) / span
-                s = float(np.clip(min(after, before), 0.0, 1.0))
+                s = min(max(min(after, before), 0.0), 1.0)
                 return s * s * (3.0 - 2.0 * s)
         return 0.0
 
