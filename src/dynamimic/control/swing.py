@@ -4,11 +4,12 @@ to where the reference puts it next to the stance sole.
 The reference's feet are the human's, in the reference's world. The robot's stance sole stands where
 the robot put it, which drifts away from the human's as the clip goes on (a dancer's soles pivot and
 slide while "in contact"; the robot's do not). Tracking the reference foot in the world then asks for
-steps of the wrong length: on CMU 05_09 a glissade put the swing sole 60 cm from the stance sole and
-the robot fell into a split. So the target is x_ref(t) + o(t), the offset o going (minimum jerk, over
-the swing) from where the robot's foot is at lift-off, o_0 = x_robot − x_ref, to the landing offset:
-the stance sole's own offset in x-y (the step relative to the stance sole is the human's), and z, roll,
-pitch that put the sole flat on the floor at touch-down. The yaw offset stays o_0's.
+the human's steps from where the human stood, and for a jump at lift-off wherever the robot's foot is
+not where the human's is (kp = 400 on that gap). So the target is x_ref(t) + o(t), the offset o going
+(minimum jerk, over the swing) from where the robot's foot is at lift-off, o_0 = x_robot − x_ref, to
+the landing offset: the stance sole's own offset in x-y (the step relative to the stance sole is the
+human's), and z, roll, pitch that put the sole flat on the floor at touch-down. The yaw offset stays
+o_0's.
 """
 
 from __future__ import annotations
