@@ -4,7 +4,9 @@
    contacts ≺ contact forces ≺ limits ≺ balance ≺ posture ≺ rest, strict) against TSID 1.7.1 on the same
    robot, contacts (same vertices, μ) and tasks (COM + posture, weighted), both integrated 2 s at 1 kHz;
 2. the demo dance and a shared CMU clip (cmu_05_02_dance), the first seconds of each: median / p95 step
-   time and the real-time factor of the whole loop (or where the motion diverged).
+   time and the real-time factor of the whole loop (or where the motion diverged);
+3. for each of our runs, the median time of the step's parts: Pinocchio's terms, building the levels,
+   the HQP.
 
 TSID runs in its own environment (.venv-tsid, made by bench/setup_tsid.sh); without it the TSID
 column says so. Run: .venv/bin/python bench/step.py. Writes bench/results/step.json.
@@ -25,7 +27,9 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 from dynamimic.control import ReferenceTrajectory, default_stack, run_inverse_dynamics  # noqa: E402
+from dynamimic.control.inverse_dynamics import InverseDynamics  # noqa: E402
 from dynamimic.control.loop import DivergenceError  # noqa: E402
+from dynamimic.hqp import WorkingSetSolver  # noqa: E402
 from dynamimic.control.reference import standing_reference  # noqa: E402
 from dynamimic.mocap import load_mocap  # noqa: E402
 from dynamimic.mocap.demo import write_demo_dance  # noqa: E402
@@ -46,16 +50,53 @@ def stats(times_s) -> dict:
     return {"median_us": float(np.median(us)), "p95_us": float(np.percentile(us, 95)), "steps": int(us.size)}
 
 
+class StepParts:
+    """Times of the parts of every control step, by wrapping their methods for one run: Pinocchio's terms
+    (InverseDynamics.update), building the levels (.levels), the HQP (WorkingSetSolver.solve)."""
+
+    PARTS = {"pinocchio": (InverseDynamics, "update"), "levels": (InverseDynamics, "levels"),
+             "hqp": (WorkingSetSolver, "solve")}
+
+    def __enter__(self) -> "StepParts":
+        self.times = {name: [] for name in self.PARTS}
+        self._real = {name: getattr(cls, attr) for name, (cls, attr) in self.PARTS.items()}
+        for name, (cls, attr) in self.PARTS.items():
+            setattr(cls, attr, self._timed(self._real[name], self.times[name]))
+        return self
+
+    @staticmethod
+    def _timed(real, out: list):
+        def timed(*args, **kwargs):
+            start = time.perf_counter()
+            result = real(*args, **kwargs)
+            out.append(time.perf_counter() - start)
+            return result
+        return timed
+
+    def __exit__(self, *exc) -> None:
+        for name, (cls, attr) in self.PARTS.items():
+            setattr(cls, attr, self._real[name])
+
+    def medians_us(self) -> dict:
+        return {name: float(np.median(t) * 1e6) for name, t in self.times.items()}
+
+
 def ours(robot, reference: ReferenceMotion, seconds: float) -> tuple[dict, float]:
     traj = ReferenceTrajectory(reference, robot)
     start = time.perf_counter()
-    motion = run_inverse_dynamics(robot, traj, default_stack(robot, traj, posture_kp=POSTURE_KP), duration=seconds,
-                                  progress=False)
+    with StepParts() as parts:
+        motion = run_inverse_dynamics(robot, traj, default_stack(robot, traj, posture_kp=POSTURE_KP),
+                                      duration=seconds, progress=False)
     wall = time.perf_counter() - start
     out = stats(motion.step_times)
     out["realtime_factor"] = float(motion.t[-1] / wall)
     out["hqp_failures"] = int(motion.hqp_failures)
+    out["parts_median_us"] = parts.medians_us()
     return out, float(np.abs(motion.q[-1, 2] - motion.q[0, 2]))
+
+
+def parts_line(result: dict) -> str:
+    return "  parts (median us): " + ", ".join(f"{k} {v:.0f}" for k, v in result["parts_median_us"].items())
 
 
 def tsid_standing(robot, steps: int) -> dict:
@@ -82,6 +123,7 @@ def main() -> None:
     if tsid.get("available"):
         results["ratio_dynamimic_over_tsid_median"] = standing["median_us"] / tsid["median_us"]
     print(f"standing, dynamimic strict stack: median {standing['median_us']:.0f} us, p95 {standing['p95_us']:.0f} us")
+    print(parts_line(standing))
     if tsid.get("available"):
         print(f"standing, TSID weighted QP:       median {tsid['median_us']:.0f} us, p95 {tsid['p95_us']:.0f} us")
         print(f"ratio dynamimic / TSID (median): {results['ratio_dynamimic_over_tsid_median']:.1f}")
@@ -99,6 +141,7 @@ def main() -> None:
             print(f"{clip.name}, first {CLIP_SECONDS:g} s: median {on_clip['median_us']:.0f} us, p95 "
                   f"{on_clip['p95_us']:.0f} us, real-time factor {on_clip['realtime_factor']:.2f}, "
                   f"HQP failures {on_clip['hqp_failures']}")
+            print(parts_line(on_clip))
         results["clips"][clip.name] = {"seconds": CLIP_SECONDS, **on_clip}
     out = REPO / "bench" / "results" / "step.json"
     out.parent.mkdir(parents=True, exist_ok=True)
