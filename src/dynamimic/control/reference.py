@@ -18,6 +18,7 @@ from scipy.signal import butter, filtfilt
 from ..retarget.solver import ReferenceMotion
 from ..robot.model import RobotModel
 from .contacts import flat_on_floor
+from .tasks import min_jerk
 
 
 class ReferenceTrajectory:
@@ -119,10 +120,7 @@ def min_jerk_blend(t: float, duration: float, x0, state):
     """x0 + s(t) (x(t) − x0) and its derivatives, s a minimum-jerk rise from 0 to 1 over `duration`."""
     if t >= duration:
         return state
-    u = t / duration
-    s = u ** 3 * (10 - 15 * u + 6 * u * u)
-    ds = 30 * u * u * (1 - u) ** 2 / duration
-    dds = 60 * u * (1 - u) * (1 - 2 * u) / duration ** 2
+    s, ds, dds = min_jerk(t / duration, duration)
     x, xd, xdd = state
     return x0 + s * (x - x0), s * xd + ds * (x - x0), s * xdd + 2 * ds * xd + dds * (x - x0)
 

@@ -17,9 +17,9 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from .reference import ReferenceTrajectory, min_jerk_blend
+from .reference import ReferenceTrajectory
 from .stack import ContactSchedule
-from .tasks import OperationalTask, State
+from .tasks import OperationalTask, State, min_jerk
 
 
 class SwingTask(OperationalTask):
@@ -55,9 +55,9 @@ class SwingTask(OperationalTask):
     def _target(self, t: float):
         x, xd, xdd = self.reference.frame_state(self.frame_id, t)
         t0, t1, start, end = self._swing
-        if np.isfinite(t1) and t1 > t0:
-            # the offset blends from start (t0) to end (t1): min_jerk_blend takes a constant target
-            o, od, odd = min_jerk_blend(t - t0, t1 - t0, start, (end, np.zeros(6), np.zeros(6)))
+        if np.isfinite(t1) and t1 > t0:  # from start (t0) to end (t1), at rest at both ends
+            s, rate, curve = min_jerk(min((t - t0) / (t1 - t0), 1.0), t1 - t0)
+            o, od, odd = start + s * (end - start), rate * (end - start), curve * (end - start)
         else:
             o, od, odd = start, np.zeros(6), np.zeros(6)
         return x + o, xd + od, xdd + odd

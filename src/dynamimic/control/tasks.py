@@ -152,6 +152,13 @@ def sinusoid(amplitude, frequency_hz: float, phase_rad: float = 0.0, t0: float =
     return trajectory
 
 
+def min_jerk(u: float, span: float) -> tuple[float, float, float]:
+    """s(u) = u³ (10 − 15u + 6u²), rising from 0 to 1 at rest at both ends, and its first two time
+    derivatives for u = (t − t0) / span."""
+    return (u ** 3 * (10 - 15 * u + 6 * u * u), 30 * u * u * (1 - u) ** 2 / span,
+            60 * u * (1 - u) * (1 - 2 * u) / span ** 2)
+
+
 def keyframes(times, values) -> Trajectory:
     """Minimum-jerk segments between keyframes: the value passes each keyframe at rest (zero velocity
     and acceleration), so an edit switched on or off never makes the reference acceleration jump;
@@ -169,11 +176,8 @@ def keyframes(times, values) -> Trajectory:
             return values[-1], zero, zero
         k = int(np.searchsorted(times, t, side="right")) - 1
         span = times[k + 1] - times[k]
-        s = (t - times[k]) / span
         delta = values[k + 1] - values[k]
-        blend = s ** 3 * (10 - 15 * s + 6 * s * s)
-        rate = 30 * s * s * (1 - s) ** 2 / span
-        curve = 60 * s * (1 - s) * (1 - 2 * s) / span ** 2
+        blend, rate, curve = min_jerk((t - times[k]) / span, span)
         return values[k] + delta * blend, delta * rate, delta * curve
 
     return trajectory
