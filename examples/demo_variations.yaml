@@ -11,8 +11,8 @@ stack:
     kp: 100
     groups:
       left_arm: {priority: 110, kp: 50}   # the left arm's posture yields to the hand edit
-  balance: {priority: 60, kp: 100}
-  swing_feet: {priority: 50, kp: 400}
+  balance: {priority: 60, height_priority: 62, kp: 100}
+  swing_feet: {priority: 65, kp: 400}
 edits:
   - task: operational
     name: left hand out and up

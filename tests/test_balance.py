@@ -60,10 +60,10 @@ def test_balance_target_moves_onto_the_stance_sole_before_the_other_lifts(talos)
     left, right = (c.frame for c in talos.contacts)
     schedules = [ContactSchedule(left, [Window(-np.inf, lift), Window(2.2, np.inf)]),
                  ContactSchedule(right, [Window(-np.inf, np.inf)])]
-    task = BalanceTask("balance", talos, reference, schedules, 100.0, 0.0)
+    task = BalanceTask("balance", talos, reference, schedules, 100.0)
     state = state_at(talos, reference.configuration(0.0))
     task.rows(0.0, state)
-    times = np.arange(0.6, lift, 1e-3)
+    times = np.arange(0.6, 3.0, 1e-3)
     targets = np.array([task.target(t)[0][:2] for t in times])
     both = sole_points(talos, state.data, [left, right])
     stance = sole_points(talos, state.data, [right])
@@ -71,10 +71,12 @@ def test_balance_target_moves_onto_the_stance_sole_before_the_other_lifts(talos)
     # `margin` inside the stance sole; in between, no jump
     assert np.linalg.norm(targets[0] - reference.com_state(0.6)[0][:2]) < 1e-9
     assert depth_inside(targets[0], both) > BALANCE_MARGIN
-    done = times >= lift - SHIFT_LEAD
+    done = (times >= lift - SHIFT_LEAD) & (times < 2.2)
     assert all(depth_inside(p, stance) >= BALANCE_MARGIN - 1e-9 for p in targets[done])
+    # no jump, not even where the left lands back (2.2 s) and the rule's point lies between the soles
     assert np.abs(np.diff(targets, axis=0)).max() < 1e-3
     assert np.allclose(targets[times < lift - SHIFT_PREVIEW], targets[0])
+    assert np.allclose(targets[-1], targets[0], atol=1e-6)   # back between them once the switch has blended
 
 
 def test_swing_target_starts_at_the_foot_and_lands_flat_where_the_reference_steps(talos):

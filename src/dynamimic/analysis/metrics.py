@@ -11,6 +11,7 @@ import numpy as np
 import pinocchio as pin
 from scipy.spatial import ConvexHull
 
+from ..control.loop import schedule_changes
 from ..robot.model import RobotModel
 
 
@@ -107,6 +108,7 @@ def dynamics_metrics(motion, robot: RobotModel, reference=None, step_times: np.n
     if reference is not None:
         q_ref = np.array([reference.joints(t)[0] for t in motion.t])
         out["posture_rms_rad"] = float(np.sqrt(np.mean((motion.q[:, 7:] - q_ref) ** 2)))
+        out["swings_changed"] = [c.as_dict() for c in schedule_changes(robot, reference)]
     if step_times is not None and step_times.size:
         out["step_time_us_median"] = float(np.median(step_times) * 1e6)
         out["step_time_us_p95"] = float(np.percentile(step_times, 95) * 1e6)

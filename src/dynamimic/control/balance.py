@@ -25,7 +25,7 @@ from ..hqp import Level, solve
 from ..robot.model import RobotModel
 from .reference import ReferenceTrajectory
 from .stack import ContactSchedule
-from .tasks import ComTask, State
+from .tasks import ComTask, State, min_jerk
 
 
 BALANCE_MARGIN = 0.04  # m: how far inside the soles' hull the COM target is kept
@@ -35,20 +35,23 @@ BALANCE_MARGIN = 0.04  # m: how far inside the soles' hull the COM target is kep
 ACROSS_LIMIT = 0.05
 SHIFT_PREVIEW = 0.6    # s: the weight moves onto the stance sole over this time before the other lifts
 SHIFT_LEAD = 0.1       # s: ... and is there this long before lift-off (the lifting sole's load ramp)
+SWITCH_BLEND = 0.3     # s: after the soles in contact change, the target joins the rule's over this time
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
 class BalanceTask(ComTask):
     def __init__(self, name: str, robot: RobotModel, reference: ReferenceTrajectory,
-                 schedules: list[ContactSchedule], kp: float, z_shift: float, margin: float = BALANCE_MARGIN):
-        super().__init__(name, [1, 1, 1], self._target, kp)
+                 schedules: list[ContactSchedule], kp: float, margin: float = BALANCE_MARGIN):
+        super().__init__(name, [1, 1, 0], self._target, kp)
         self.robot, self.reference, self.schedules = robot, reference, schedules
         self.surfaces = {c.frame: c for c in robot.contacts}   # in the robot's order
         self._centroids = {c.frame: c.vertices.mean(axis=0) for c in robot.contacts}   # sole frame
-        self.z_shift, self.margin = z_shift, margin
+        self.margin = margin
         self._state: State | None = None
         self._hulls: dict[tuple, tuple] = {}   # soles -> (placements, hull): they barely move in contact
         self._start: np.ndarray | None = None  # the COM's x-y at the first step
+        self._last: tuple | None = None        # (soles in contact, x-y target) at the previous call
+        self._switch = (-np.inf, np.zeros(2))  # (t, offset) of the last change of the soles in contact
 
     def rows(self, t: float, state: State):
         self._state = state
@@ -56,19 +59,33 @@ class BalanceTask(ComTask):
 
     def _target(self, t: float):
         c, cd, cdd = (np.array(x, dtype=float) for x in self.reference.com_state(t))
-        c[2] += self.z_shift
         frames = tuple(s.frame for s in self.schedules if s.active(t))
         if not frames or self._state is None:
             return c, cd, cdd
         if self._start is None:
             self._start = self._state.data.com[0][:2].copy()
         point = self.reference.blend(t, self._start, self._support_point(t, frames, (c, cd, cdd)))
+        point = self._from_switch(t, frames, point)
         inside = self._inside(point[0], frames)
         if inside is None:
             c[:2], cd[:2], cdd[:2] = point
         else:  # held where the support allows, at rest
             c[:2], cd[:2], cdd[:2] = inside, 0.0, 0.0
+        self._last = (frames, c[:2].copy())
         return c, cd, cdd
+
+    def _from_switch(self, t: float, frames: tuple, point):
+        """The target made continuous where the soles in contact change: at a landing, the rule's point
+        for two soles (between them) can lie 20 cm from the stance sole where the target was. The gap
+        at the switch fades out over SWITCH_BLEND s (minimum jerk); both ends are inside the new hull,
+        and so is every point between."""
+        if self._last is not None and self._last[0] != frames:
+            self._switch = (t, self._last[1] - point[0])
+        t0, offset = self._switch
+        if t - t0 < SWITCH_BLEND:
+            s, rate, curve = min_jerk((t - t0) / SWITCH_BLEND, SWITCH_BLEND)
+            point = (point[0] + (1.0 - s) * offset, point[1] - rate * offset, point[2] - curve * offset)
+        return point
 
     def _support_point(self, t: float, frames: tuple, com: tuple):
         """(p, ṗ, p̈): the target's x-y before the start blend and the hull (see the module's doc), from the
@@ -139,6 +156,14 @@ class BalanceTask(ComTask):
 
 
 HULL_TOLERANCE = 5e-4  # m
+
+
+def height_target(reference: ReferenceTrajectory, z_shift: float):
+    """The COM height of the reference, shifted by the start's floor shift (loop.floor_shift)."""
+    def target(t: float):
+        c, cd, cdd = reference.com_state(t)
+        return np.array([0.0, 0.0, c[2] + z_shift]), cd, cdd
+    return target
 
 
 def _project_inside(p: np.ndarray, hull: ConvexHull, margin: float) -> np.ndarray | None:

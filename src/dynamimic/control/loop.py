@@ -13,17 +13,22 @@ from tqdm import tqdm
 from ..errors import InputError
 from ..io import write_npz
 from ..robot.model import RobotModel
-from .balance import BalanceTask, over_the_soles
+from .balance import BalanceTask, height_target, over_the_soles
 from .contacts import flat_on_floor
 from .inverse_dynamics import PHYSICAL_TOL, DynamicsOptions, InverseDynamics
 from .reference import ReferenceTrajectory
 from .stack import ContactSchedule, Stack, Window
+from .steps import ScheduleChange, feasible_schedules
 from .swing import SwingTask
-from .tasks import PostureTask
+from .tasks import ComTask, PostureTask
 
 POSTURE_PRIORITY = 100.0
+# The COM over the soles first: a swing foot or a COM height out of reach must not drag it off (05_09's
+# arabesque reference foot lies 58 cm behind the stance sole, and a swing ranked above the balance pulled
+# the base down 34 cm to reach it); then its height, which a straight leg bounds; then the swing foot.
 BALANCE_PRIORITY = 60.0
-SWING_FOOT_PRIORITY = 50.0
+HEIGHT_PRIORITY = 62.0
+SWING_FOOT_PRIORITY = 65.0
 
 
 MAX_SPEED = 50.0        # rad/s or m/s: beyond, the motion has diverged
@@ -108,7 +113,7 @@ def posture_target(reference: ReferenceTrajectory, v_indices: np.ndarray):
 def default_stack(robot: RobotModel, reference: ReferenceTrajectory, posture_kp: float = 100.0,
                   swing_kp: float = 400.0, balance_kp: float = 100.0, feedforward: bool = False,
                   posture_priority: float = POSTURE_PRIORITY, balance_priority: float = BALANCE_PRIORITY,
-                  swing_priority: float = SWING_FOOT_PRIORITY,
+                  swing_priority: float = SWING_FOOT_PRIORITY, height_priority: float = HEIGHT_PRIORITY,
                   groups: dict[str, tuple[float | None, float | None]] | None = None) -> Stack:
     """Posture on every joint group (one level), contacts from the retargeting's phases; above the
     posture, a balance task (the centre of mass follows the reference's, so that the weight moves onto a
@@ -125,15 +130,27 @@ def default_stack(robot: RobotModel, reference: ReferenceTrajectory, posture_kp:
     if balance_kp > 0:
         # The COM follows the reference's relative to the feet, inside the support (balance.py); its
         # height shifted by what putting the soles on the floor moved the start (a few cm at most).
-        stack.add(BalanceTask("balance:com", robot, reference, schedules, balance_kp,
-                              floor_shift(robot, reference, stack)), balance_priority)
+        z_shift = floor_shift(robot, reference, stack)
+        stack.add(BalanceTask("balance:com", robot, reference, schedules, balance_kp), balance_priority)
+        stack.add(ComTask("height:com", [0, 0, 1], height_target(reference, z_shift), balance_kp), height_priority)
     for schedule in schedules:
         add_swing_task(stack, robot, reference, schedule, schedules, swing_kp, swing_priority)
     return stack
 
 
 def contact_schedules(robot: RobotModel, reference: ReferenceTrajectory) -> list[ContactSchedule]:
-    """One schedule per sole, from the retargeting's contact phases."""
+    """One schedule per sole: the retargeting's contact phases, with the swings that the balance cannot
+    prepare delayed or dropped (steps.feasible_schedules; `schedule_changes` lists them)."""
+    return feasible_schedules(phase_schedules(robot, reference))[0]
+
+
+def schedule_changes(robot: RobotModel, reference: ReferenceTrajectory) -> list[ScheduleChange]:
+    """The swings of the retargeting's phases that `contact_schedules` delays or drops."""
+    return feasible_schedules(phase_schedules(robot, reference))[1]
+
+
+def phase_schedules(robot: RobotModel, reference: ReferenceTrajectory) -> list[ContactSchedule]:
+    """One schedule per sole, exactly the retargeting's contact phases."""
     ref = reference.reference
     return [ContactSchedule.from_phases(c.frame, reference.t, ref.contact[:, ref.contact_frames.index(c.frame)])
             for c in robot.contacts]

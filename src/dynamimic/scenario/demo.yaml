@@ -8,8 +8,8 @@ dynamics:
   feedforward: false
 stack:                       # smaller priority numbers are solved first
   posture: {priority: 100, kp: 100}
-  balance: {priority: 60, kp: 100}
-  swing_feet: {priority: 50, kp: 400}
+  balance: {priority: 60, height_priority: 62, kp: 100}
+  swing_feet: {priority: 65, kp: 400}
 edits:
   - task: operational
     name: knee bounce (right)

@@ -56,6 +56,7 @@ def base_stack(spec, robot, reference: ReferenceTrajectory) -> Stack:
                          balance_kp=s.balance.kp if s.balance else 0.0, feedforward=spec.dynamics.feedforward,
                          posture_priority=s.posture.priority,
                          balance_priority=s.balance.priority if s.balance else 0.0,
+                         height_priority=s.balance.height_priority if s.balance else 0.0,
                          swing_priority=s.swing_feet.priority, groups=groups)
 
 

@@ -53,12 +53,13 @@ class PostureSpec(_Strict):
 
 
 class BalanceSpec(_Strict):
-    priority: float = 60.0
+    priority: float = 60.0           # the COM's x-y over the soles
+    height_priority: float = 62.0    # its height
     kp: PositiveFloat = 100.0
 
 
 class SwingSpec(_Strict):
-    priority: float = 50.0
+    priority: float = 65.0
     kp: PositiveFloat = 400.0
 
 
