@@ -241,3 +241,25 @@ def test_damped_level_is_damped_least_squares_in_the_free_space():
     assert np.allclose(top.A @ sol.x, top.lb, atol=1e-9)
     exact = solve([top, Level.equality(A, b, "exact"), Level.equality(np.eye(n), np.zeros(n), "rest")], n)
     assert np.linalg.norm(sol.x) < 0.1 * np.linalg.norm(exact.x)   # the near-singular direction is not bought
+
+
+def test_a_level_where_both_qp_solvers_fail_is_held_and_the_levels_below_still_solve(monkeypatch):
+    """Where daqp and ProxQP both give up on a level, the answer keeps the levels above, does not
+    worsen that level from where they left it, still solves the levels below, and says which failed."""
+    from dynamimic.hqp import cascade
+
+    rng = np.random.default_rng(7)
+    n = 12
+    top = Level.equality(rng.standard_normal((3, n)), rng.standard_normal(3), "top")
+    x_top = np.linalg.lstsq(top.A, top.lb, rcond=None)[0]
+    A = rng.standard_normal((4, n))
+    forced = Level(A, A @ x_top + 1.0, np.full(4, np.inf), "forced")   # violated by 1 at x_top
+    below = Level.equality(rng.standard_normal((3, n)), rng.standard_normal(3), "below")
+    real = cascade._level_qp
+    monkeypatch.setattr(cascade, "_level_qp",
+                        lambda space, level: (None, -1) if level.name == "forced" else real(space, level))
+    sol = solve([top, forced, below], n)
+    assert sol.status == "solver_failure" and sol.failed_level == 1 and "level 1" in sol.message
+    assert np.linalg.norm(sol.slacks[0]) < 1e-9
+    assert np.linalg.norm(sol.slacks[1]) <= np.linalg.norm(forced.violation(x_top)) + 1e-9
+    assert np.linalg.norm(sol.slacks[2]) < 1e-7      # 12 variables: room for the level below (QP ε 1e-8)

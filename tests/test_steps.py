@@ -76,3 +76,34 @@ def test_the_schedules_of_the_shared_clips_become_feasible(clip, talos):
     kept = sum(len(swings(s)) for s in new)
     dropped = sum(c.new_lift_off is None for c in changes)
     assert kept + dropped == sum(len(swings(s)) for s in original)
+
+
+def lifting_left(talos, lift: float, land: float, duration: float):
+    """A standing reference whose phases lift the left sole over [lift, land]."""
+    from dynamimic.control.reference import standing_reference
+
+    motion = standing_reference(talos, duration)
+    left = motion.contact_frames.index("left_sole_link")
+    motion.contact[(motion.t > lift) & (motion.t < land), left] = False
+    return ReferenceTrajectory(motion, talos)
+
+
+@pytest.mark.parametrize("balance_kp", [100.0, 0.0])
+def test_a_sole_lifts_only_once_the_weight_is_on_the_other(talos, balance_kp):
+    """With the balance task the weight is on the right sole by the lift-off and the left lifts on time;
+    without it the COM stays between the feet, the lift-off waits, and the swing is dropped (the sole
+    stays down): in both runs the robot stays up and the physics holds."""
+    from dynamimic.control import default_stack, run_inverse_dynamics
+    from test_dynamics import check_physics
+
+    reference = lifting_left(talos, 1.0, 2.0, 2.5)
+    motion = run_inverse_dynamics(talos, reference, default_stack(talos, reference, balance_kp=balance_kp))
+    left = motion.contact_frames.index("left_sole_link")
+    off = motion.t[~motion.contact_active[:, left]]
+    if balance_kp > 0:
+        assert off.size and abs(off[0] - 1.0) < 0.02 and abs(off[-1] - 2.0) < 0.02
+    else:
+        assert off.size == 0
+    assert motion.hqp_failures == 0
+    assert motion.q[:, 2].min() > motion.q[0, 2] - 0.03
+    check_physics(motion, talos, stride=25)

@@ -15,10 +15,12 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
+from scipy.spatial import ConvexHull
 
 from ..hqp import Level, Solution, WorkingSetSolver
 from ..robot.model import ContactSurface, RobotModel
 from .contacts import SoleContact
+from .steps import MIN_SWING
 from .stack import Stack
 from .tasks import State
 
@@ -57,6 +59,7 @@ class DynamicsOptions:
 # The levels that make a step physical: they are always feasible together (a free fall satisfies them),
 # so a violation there means the solver failed, not that the tasks asked too much.
 PHYSICAL_LEVELS = ("dynamics", "contacts", "contact forces")
+READY_MARGIN = 0.01  # m, inside the stance soles (already shrunk by sole_margin) for a lift-off
 PHYSICAL_TOL = 1e-4   # in the levels' units: N·m, m/s², force units of ~110 N (QP round-off stays below 1e-5)
 
 
@@ -107,6 +110,7 @@ class InverseDynamics:
         nv = self.model.nv
         self._zero = np.zeros(nv)
         self._rest: dict[int, Level] = {}
+        self._committed: set[tuple[str, float]] = set()   # lift-offs whose load ramp has begun
         tau_max = self.model.effortLimit[6:]
         self._torque_rows = np.flatnonzero(np.isfinite(tau_max) & (tau_max > 0))
         self._tau_max = tau_max[self._torque_rows] * options.torque_margin
@@ -123,6 +127,7 @@ class InverseDynamics:
 
     def _update_contacts(self, t: float) -> None:
         for schedule in self.stack.contacts:
+            self._gate_lift_off(t, schedule)
             on = schedule.active(t)
             if on and schedule.frame not in self.active:
                 surface = self.surfaces[schedule.frame]
@@ -131,6 +136,35 @@ class InverseDynamics:
                 self.active[schedule.frame] = SoleContact(surface, anchor, friction, self.options.contact_kp)
             elif not on:
                 self.active.pop(schedule.frame, None)
+
+    def _gate_lift_off(self, t: float, schedule) -> None:
+        """A sole starts to shed its load (`transition` s before its lift-off) only once the COM and
+        the capture point c + ċ/ω lie READY_MARGIN inside the other soles in contact; until then the
+        lift-off waits (the balance task holds its target on the stance sole meanwhile), and a swing
+        left shorter than MIN_SWING is not taken. A COM still between the feet at lift-off is outside
+        the support, from where no ZMP brings it back (05_12 at 1.26 s: 19 cm out, fell at 1.96 s)."""
+        window = schedule.window_at(t)
+        if (window is None or not np.isfinite(window.end) or window.end - t > self.options.transition
+                or (schedule.frame, window.end) in self._committed
+                or any(c.start == window.end for c in schedule.cuts)):   # a slide starts: not a swing
+            return
+        if self._weight_on_the_others(schedule.frame):
+            self._committed.add((schedule.frame, window.end))
+        else:
+            schedule.postpone_lift_off(window, t + self.options.transition + self.options.dt, MIN_SWING)
+
+    def _weight_on_the_others(self, frame: str) -> bool:
+        data = self.data
+        others = [f for f in self.active if f != frame]
+        if not others:
+            return False
+        points = np.vstack([self.surfaces[f].vertices @ data.oMf[self.surfaces[f].frame_id].rotation.T
+                            + data.oMf[self.surfaces[f].frame_id].translation for f in others])[:, :2]
+        edges = ConvexHull(points).equations   # n·p + d <= 0 inside
+        c, cd = data.com[0], data.vcom[0]
+        capture = c[:2] + cd[:2] * np.sqrt(max(c[2], 0.1) / GRAVITY)
+        depth = -(np.stack([c[:2], capture]) @ edges[:, :2].T + edges[:, 2]).max()
+        return depth >= READY_MARGIN
 
     # ----- levels -----
     def levels(self, state: State) -> tuple[list[Level], int, list[SoleContact], np.ndarray]:

@@ -17,7 +17,7 @@ from .balance import BalanceTask, height_target, over_the_soles
 from .contacts import flat_on_floor
 from .inverse_dynamics import PHYSICAL_TOL, DynamicsOptions, InverseDynamics
 from .reference import ReferenceTrajectory
-from .stack import ContactSchedule, Stack, Window
+from .stack import ContactSchedule, Stack, WhileSwinging
 from .steps import ScheduleChange, feasible_schedules
 from .swing import SwingTask
 from .tasks import ComTask, PostureTask
@@ -158,26 +158,15 @@ def phase_schedules(robot: RobotModel, reference: ReferenceTrajectory) -> list[C
 
 def add_swing_task(stack: Stack, robot: RobotModel, reference: ReferenceTrajectory, schedule: ContactSchedule,
                    schedules: list[ContactSchedule], kp: float = 400.0, priority: float = SWING_FOOT_PRIORITY) -> None:
-    """Track the sole's reference trajectory (6D) while its contact is off, stepping relative to the
-    other soles of `schedules` (swing.SwingTask)."""
-    frame_id = robot.frame_id(schedule.frame)
-    off = _complement(schedule.windows, reference.duration)
-    if off:
+    """Track the sole's reference trajectory (6D) while it swings, stepping relative to the other soles
+    of `schedules` (swing.SwingTask). The task's window follows the stack's schedule during the run
+    (stack.WhileSwinging), since the inverse dynamics may delay a lift-off."""
+    ws = schedule.windows
+    if not ws or len(ws) > 1 or np.isfinite(ws[0].start) or np.isfinite(ws[-1].end):
         stance = {robot.frame_id(s.frame): s for s in schedules if s.frame != schedule.frame}
-        task = SwingTask(f"swing:{schedule.frame}", frame_id, schedule, reference, stance, kp)
+        task = SwingTask(f"swing:{schedule.frame}", robot.frame_id(schedule.frame), schedule, reference, stance, kp)
         stack.tasks = [e for e in stack.tasks if e.task.name != task.name]
-        stack.add(task, priority, off)
-
-
-def _complement(windows: list[Window], duration: float) -> list[Window]:
-    out, start = [], 0.0
-    for w in windows:
-        if w.start > start:
-            out.append(Window(start, np.nextafter(w.start, -np.inf)))
-        start = np.nextafter(w.end, np.inf)
-    if start < duration:
-        out.append(Window(start, np.inf))
-    return out
+        stack.add(task, priority, [WhileSwinging(stack, schedule.frame)])
 
 
 def floor_shift(robot: RobotModel, reference: ReferenceTrajectory, stack: Stack) -> float:

@@ -25,6 +25,18 @@ class Window:
 ALWAYS = (Window(-np.inf, np.inf),)
 
 
+@dataclass(frozen=True)
+class WhileSwinging:
+    """A task window that is open while a sole swings, as the stack's schedule says at each instant
+    (the inverse dynamics can delay a lift-off or keep a sole down during the run)."""
+
+    stack: "Stack"
+    frame: str
+
+    def contains(self, t: float) -> bool:
+        return self.stack.schedule(self.frame).swinging(t)
+
+
 @dataclass
 class TaskEntry:
     """A task, its priority and the time windows where it is in the stack."""
@@ -39,13 +51,29 @@ class TaskEntry:
 
 @dataclass
 class ContactSchedule:
-    """When one sole is on the floor: disjoint windows, sorted."""
+    """When one sole is on the floor: disjoint windows, sorted. A gap between windows is a swing (the
+    sole lifts, is carried and lands), except the `cuts`: contact removed for a foot slide (§IV-C)."""
 
     frame: str
     windows: list[Window]
+    cuts: list[Window] = field(default_factory=list)
 
     def active(self, t: float) -> bool:
         return any(w.contains(t) for w in self.windows)
+
+    def swinging(self, t: float) -> bool:
+        """Off the floor for a swing at t (neither in contact nor in a slide)."""
+        return not self.active(t) and not any(c.contains(t) for c in self.cuts)
+
+    def postpone_lift_off(self, window: Window, end: float, min_swing: float) -> None:
+        """Move the end of `window` (a lift-off) to `end`; where the swing left before the next landing
+        would be shorter than `min_swing`, the sole stays down through it (the windows merge)."""
+        k = self.windows.index(window)
+        following = self.windows[k + 1] if k + 1 < len(self.windows) else None
+        if following is not None and following.start - end < min_swing:
+            self.windows[k:k + 2] = [Window(window.start, following.end)]
+        else:
+            self.windows[k] = Window(window.start, end)
 
     def window_at(self, t: float) -> Window | None:
         """The contact window that contains t, if any."""
@@ -77,7 +105,7 @@ class ContactSchedule:
                 out.append(Window(w.start, cut.start))
             if w.end > cut.end:
                 out.append(Window(cut.end, w.end))
-        return ContactSchedule(self.frame, out)
+        return ContactSchedule(self.frame, out, self.cuts + [cut])
 
     @classmethod
     def from_phases(cls, frame: str, t: np.ndarray, flags: np.ndarray) -> "ContactSchedule":

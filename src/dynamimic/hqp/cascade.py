@@ -12,6 +12,8 @@ orthonormal columns) intersected with the held inequality rows. Each level is th
 
 Where the hierarchy leaves x free, a last step returns the least-norm x (info["least_norm"] is False
 in the rare case where every solver failed that step and x is the last level's optimum instead).
+Where both QP solvers fail on a level, it is held where the levels above left it and the cascade goes
+on (status "solver_failure", failed_level: the first such level).
 
 Exactness: the QP stages carry a proximal term ε‖z‖² (slacks have unit weight) with ε = 1e-8, raised
 to 1e-6 then 1e-4, and finally handed to ProxQP, only when daqp fails on a degenerate level. Slack
@@ -204,6 +206,7 @@ def solve(levels: list[Level], n: int | None = None) -> Solution:
     n = check_levels(levels, n)
     space = _Subspace(n)
     qp_solves = fallbacks = 0
+    failure: tuple[int, str] | None = None   # the first level where both QP solvers failed
     merged_until, try_merge = -1, True
     for k, level in enumerate(levels):
         if level.rows == 0 or space.free == 0 or k <= merged_until:
@@ -236,10 +239,13 @@ def solve(levels: list[Level], n: int | None = None) -> Solution:
         z, exitflag = _level_qp(space, level)
         qp_solves += 1
         fallbacks += exitflag == _FALLBACK
-        info = {"qp_solves": qp_solves, "fallbacks": int(fallbacks)}
         if z is None:
-            return make_solution(levels, space.x0, "solver_failure", k,
-                                 f"daqp (exit flag {exitflag}) and ProxQP both failed", info)
+            # The level stays where the levels above left it (its rows held there, so that no lower
+            # level worsens it), and the cascade goes on: the levels below still get their optimum.
+            failure = failure or (k, f"daqp (exit flag {exitflag}) and ProxQP both failed at level {k}")
+            space.hold_inequalities(level.A[~eq], level.lb[~eq], level.ub[~eq])
+            space.fix_rows(level.A[eq])
+            continue
         space.x0 = space.x0 + space.Z @ z
         space.include_x0()
         fixed = level.rows_to_fix(space.x0)
@@ -248,6 +254,8 @@ def solve(levels: list[Level], n: int | None = None) -> Solution:
         space.fix_rows(level.A[fixed])
     x, least_norm = _least_norm(space)
     info = {"qp_solves": qp_solves, "fallbacks": int(fallbacks), "least_norm": least_norm}
+    if failure:
+        return make_solution(levels, x, "solver_failure", failure[0], failure[1], info)
     return make_solution(levels, x, info=info)
 
 
