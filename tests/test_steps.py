@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from dynamimic.analysis.metrics import swings_changed
 from dynamimic.control import ReferenceTrajectory
 from dynamimic.control.balance import SHIFT_PREVIEW
 from dynamimic.control.loop import phase_schedules
@@ -100,10 +101,14 @@ def test_a_sole_lifts_only_once_the_weight_is_on_the_other(talos, balance_kp):
     motion = run_inverse_dynamics(talos, reference, default_stack(talos, reference, balance_kp=balance_kp))
     left = motion.contact_frames.index("left_sole_link")
     off = motion.t[~motion.contact_active[:, left]]
+    changed = swings_changed(motion, talos, reference)   # what metrics.json reports
     if balance_kp > 0:
         assert off.size and abs(off[0] - 1.0) < 0.02 and abs(off[-1] - 2.0) < 0.02
+        assert changed == []
     else:
         assert off.size == 0
+        assert [(c["frame"], c["run_lift_off_s"]) for c in changed] == [("left_sole_link", None)]
+        assert abs(changed[0]["lift_off_s"] - 1.0) < 0.02 and abs(changed[0]["landing_s"] - 2.0) < 0.02
     assert motion.hqp_failures == 0
     assert motion.q[:, 2].min() > motion.q[0, 2] - 0.03
     check_physics(motion, talos, stride=25)

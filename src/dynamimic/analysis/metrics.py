@@ -11,7 +11,7 @@ import numpy as np
 import pinocchio as pin
 from scipy.spatial import ConvexHull
 
-from ..control.loop import schedule_changes
+from ..control.loop import phase_schedules
 from ..robot.model import RobotModel
 
 
@@ -79,6 +79,28 @@ def phase_drift(points: np.ndarray, active: np.ndarray) -> float:
     return worst
 
 
+def swings_changed(motion, robot: RobotModel, reference) -> list[dict]:
+    """The swings of the retargeting's phases that the run took late or not at all, read from the
+    motion's contacts (control/steps.py plans some of these changes, the lift-off check makes the
+    others): per swing, the sole, the phases' lift-off and landing, and the run's lift-off (None:
+    the sole stayed down)."""
+    out = []
+    for j, schedule in enumerate(phase_schedules(robot, reference)):
+        down = motion.contact_active[:, j]
+        ends = [w.end for w in schedule.windows]
+        starts = [w.start for w in schedule.windows[1:]] + [np.inf]
+        for lift, landing in zip(ends, starts):
+            swing = (motion.t > lift) & (motion.t < landing)
+            if not np.isfinite(lift) or not swing.any():
+                continue
+            off = motion.t[swing & ~down]
+            taken = float(off[0]) if off.size else None
+            if taken is None or taken > lift + 2 * (motion.t[1] - motion.t[0]):
+                out.append({"frame": schedule.frame, "lift_off_s": float(lift),
+                            "landing_s": float(landing) if np.isfinite(landing) else None, "run_lift_off_s": taken})
+    return out
+
+
 def dynamics_metrics(motion, robot: RobotModel, reference=None, step_times: np.ndarray | None = None,
                      dt: float | None = None) -> dict:
     """The `dynamics` object of metrics.json (see the README for each field)."""
@@ -108,7 +130,7 @@ def dynamics_metrics(motion, robot: RobotModel, reference=None, step_times: np.n
     if reference is not None:
         q_ref = np.array([reference.joints(t)[0] for t in motion.t])
         out["posture_rms_rad"] = float(np.sqrt(np.mean((motion.q[:, 7:] - q_ref) ** 2)))
-        out["swings_changed"] = [c.as_dict() for c in schedule_changes(robot, reference)]
+        out["swings_changed"] = swings_changed(motion, robot, reference)
     if step_times is not None and step_times.size:
         out["step_time_us_median"] = float(np.median(step_times) * 1e6)
         out["step_time_us_p95"] = float(np.percentile(step_times, 95) * 1e6)

@@ -18,7 +18,7 @@ from .contacts import flat_on_floor
 from .inverse_dynamics import PHYSICAL_TOL, DynamicsOptions, InverseDynamics
 from .reference import ReferenceTrajectory
 from .stack import ContactSchedule, Stack, WhileSwinging
-from .steps import ScheduleChange, feasible_schedules
+from .steps import feasible_schedules
 from .swing import SwingTask
 from .tasks import ComTask, PostureTask
 
@@ -140,13 +140,8 @@ def default_stack(robot: RobotModel, reference: ReferenceTrajectory, posture_kp:
 
 def contact_schedules(robot: RobotModel, reference: ReferenceTrajectory) -> list[ContactSchedule]:
     """One schedule per sole: the retargeting's contact phases, with the swings that the balance cannot
-    prepare delayed or dropped (steps.feasible_schedules; `schedule_changes` lists them)."""
+    prepare delayed or dropped (steps.feasible_schedules)."""
     return feasible_schedules(phase_schedules(robot, reference))[0]
-
-
-def schedule_changes(robot: RobotModel, reference: ReferenceTrajectory) -> list[ScheduleChange]:
-    """The swings of the retargeting's phases that `contact_schedules` delays or drops."""
-    return feasible_schedules(phase_schedules(robot, reference))[1]
 
 
 def phase_schedules(robot: RobotModel, reference: ReferenceTrajectory) -> list[ContactSchedule]:

@@ -36,13 +36,6 @@ class ScheduleChange:
     landing: float
     new_lift_off: float | None   # None: dropped
 
-    def as_dict(self) -> dict:
-        """For metrics.json: times in s, None for a landing that never comes or a dropped swing."""
-        def finite(x):
-            return x if x is not None and np.isfinite(x) else None
-        return {"frame": self.frame, "lift_off_s": finite(self.lift_off), "landing_s": finite(self.landing),
-                "new_lift_off_s": finite(self.new_lift_off)}
-
 
 def feasible_schedules(schedules: list[ContactSchedule], shift: float = SHIFT_PREVIEW,
                        min_swing: float = MIN_SWING) -> tuple[list[ContactSchedule], list[ScheduleChange]]:
