@@ -12,7 +12,9 @@ the weight on the second sole), moved across the segment as the reference COM is
 most. Before a sole lifts, the target moves onto the stance sole, to the nearest point `margin` inside
 it (`_weight_shift`), and the hull of the soles in contact keeps it there while the other is off. Over
 the reference's start blend the x-y target goes from the start's COM to this point; it is always kept
-`margin` inside the hull of the soles in contact. c*_z = c_ref,z shifted by the start's floor shift.
+`margin` inside the hull of the soles in contact. Where the soles in contact change, the target joins
+the rule's point over SWITCH_BLEND s. The task has the x-y rows only: the height is a level of its own
+below it (`height_target`), so that a height out of reach does not spoil the balance.
 """
 
 from __future__ import annotations

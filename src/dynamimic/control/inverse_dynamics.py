@@ -59,8 +59,8 @@ class DynamicsOptions:
 # The levels that make a step physical: they are always feasible together (a free fall satisfies them),
 # so a violation there means the solver failed, not that the tasks asked too much.
 PHYSICAL_LEVELS = ("dynamics", "contacts", "contact forces")
-READY_MARGIN = 0.01  # m, inside the stance soles (already shrunk by sole_margin) for a lift-off
 PHYSICAL_TOL = 1e-4   # in the levels' units: N·m, m/s², force units of ~110 N (QP round-off stays below 1e-5)
+READY_MARGIN = 0.01  # m, inside the stance soles (already shrunk by sole_margin) for a lift-off
 
 
 @dataclass

@@ -115,11 +115,12 @@ def default_stack(robot: RobotModel, reference: ReferenceTrajectory, posture_kp:
                   posture_priority: float = POSTURE_PRIORITY, balance_priority: float = BALANCE_PRIORITY,
                   swing_priority: float = SWING_FOOT_PRIORITY, height_priority: float = HEIGHT_PRIORITY,
                   groups: dict[str, tuple[float | None, float | None]] | None = None) -> Stack:
-    """Posture on every joint group (one level), contacts from the retargeting's phases; above the
-    posture, a balance task (the centre of mass follows the reference's, so that the weight moves onto a
-    stance foot as the human's did and the body keeps its height) and, for each sole whose contact is
-    off, an operational task tracking its reference x_o(t). `balance_kp = 0` leaves the balance task
-    out (the paper's stack). `groups` overrides (priority, kp) of some groups' posture (None: keep)."""
+    """Posture on every joint group (one level), contacts from the retargeting's phases made feasible
+    (contact_schedules); above the posture, in this order: the balance task (the COM's x-y goes where
+    the human's weight is, over the robot's soles), the COM height (the reference's), and for each sole
+    while it swings an operational task tracking its reference x_o(t). `balance_kp = 0` leaves the
+    balance and height out (the paper's stack). `groups` overrides (priority, kp) of some groups'
+    posture (None: keep)."""
     schedules = contact_schedules(robot, reference)
     stack = Stack(schedules)
     for group in robot.joint_groups:
@@ -157,7 +158,7 @@ def add_swing_task(stack: Stack, robot: RobotModel, reference: ReferenceTrajecto
     of `schedules` (swing.SwingTask). The task's window follows the stack's schedule during the run
     (stack.WhileSwinging), since the inverse dynamics may delay a lift-off."""
     ws = schedule.windows
-    if not ws or len(ws) > 1 or np.isfinite(ws[0].start) or np.isfinite(ws[-1].end):
+    if not ws or len(ws) > 1 or np.isfinite(ws[0].start) or np.isfinite(ws[-1].end):   # it ever swings
         stance = {robot.frame_id(s.frame): s for s in schedules if s.frame != schedule.frame}
         task = SwingTask(f"swing:{schedule.frame}", robot.frame_id(schedule.frame), schedule, reference, stance, kp)
         stack.tasks = [e for e in stack.tasks if e.task.name != task.name]
