@@ -257,7 +257,7 @@ def test_a_level_where_both_qp_solvers_fail_is_held_and_the_levels_below_still_s
     below = Level.equality(rng.standard_normal((3, n)), rng.standard_normal(3), "below")
     real = cascade._level_qp
     monkeypatch.setattr(cascade, "_level_qp",
-                        lambda space, level: (None, -1) if level.name == "forced" else real(space, level))
+                        lambda space, level, *rest: (None, -1) if level.name == "forced" else real(space, level, *rest))
     sol = solve([top, forced, below], n)
     assert sol.status == "solver_failure" and sol.failed_level == 1 and "level 1" in sol.message
     assert np.linalg.norm(sol.slacks[0]) < 1e-9

@@ -44,7 +44,14 @@ def _dynamics_summary(m: dict) -> str:
             f"{m['realtime_factor']:.2f}); dynamics residual {m['max_dynamics_residual']:.1e} N.m, min normal force "
             f"{m['min_normal_force']:.1e} N, contact drift {m['max_contact_drift_m'] * 1e3:.2f} mm, ZMP margin "
             f"{m['min_zmp_margin_m'] * 1e3:.1f} mm, posture rms {m['posture_rms_rad']:.3f} rad, "
-            f"HQP failures {m['hqp_failures']}")
+            f"HQP failures {m['hqp_failures']}" + _holds_summary(m.get("reshaped", {}).get("holds", [])))
+
+
+def _holds_summary(holds: list[dict]) -> str:
+    if not holds:
+        return ""
+    spans = ", ".join(f"[{h['start_s']:.2f}, {h['end_s']:.2f}] s ({h['share']:.0%})" for h in holds)
+    return f"\nthe robot could not follow the reference everywhere: held back over {spans}"
 
 
 def _validation_summary(validation: dict) -> str:

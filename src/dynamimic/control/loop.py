@@ -36,7 +36,12 @@ MIN_BASE_HEIGHT = 0.2   # m
 
 
 class DivergenceError(RuntimeError):
-    """The motion left the physically meaningful range (the stack could not keep the robot balanced)."""
+    """The motion left the physically meaningful range (the stack could not keep the robot balanced),
+    or, in a strict run, a level's QP failed; `t` is the instant (s)."""
+
+    def __init__(self, t: float, message: str):
+        super().__init__(message)
+        self.t = t
 
 
 @dataclass
@@ -182,9 +187,10 @@ def start_configuration(robot: RobotModel, reference: ReferenceTrajectory, stack
 
 def run_inverse_dynamics(robot: RobotModel, reference: ReferenceTrajectory, stack: Stack,
                          options: DynamicsOptions | None = None, duration: float | None = None,
-                         progress: bool | None = None) -> Motion:
+                         progress: bool | None = None, strict: bool = False) -> Motion:
     """Integrate the stack at dt from rest in the reference's first configuration (semi-implicit Euler
-    on the manifold: v ← v + q̈ dt, q ← integrate(q, v dt))."""
+    on the manifold: v ← v + q̈ dt, q ← integrate(q, v dt)). `strict` stops at the first HQP failure
+    (a DivergenceError) instead of counting it in Motion.hqp_failures."""
     options = options or DynamicsOptions()
     duration = reference.duration if duration is None else min(duration, reference.duration)
     steps = int(round(duration / options.dt)) + 1
@@ -215,8 +221,10 @@ def run_inverse_dynamics(robot: RobotModel, reference: ReferenceTrajectory, stac
         if res.physical_violation > PHYSICAL_TOL:
             cause = (f"the HQP failed ({res.solution.message})" if not res.solution.ok else
                      "the HQP's answer (reported optimal)")
-            raise DivergenceError(f"at t = {t:.3f} s {cause} breaks the dynamics, contact or force rows by "
+            raise DivergenceError(t, f"at t = {t:.3f} s {cause} breaks the dynamics, contact or force rows by "
                                   f"{res.physical_violation:.2g}, so no physical step exists for the stack here")
+        if strict and not res.solution.ok:
+            raise DivergenceError(t, f"at t = {t:.3f} s the HQP failed ({res.solution.message})")
         failures += not res.solution.ok
         out["q"][k], out["v"][k], out["a"][k], out["tau"][k] = q, v, res.a, res.tau
         out["com"][k] = idyn.data.com[0]
@@ -232,7 +240,7 @@ def run_inverse_dynamics(robot: RobotModel, reference: ReferenceTrajectory, stac
         v = v + res.a * options.dt
         q = pin.integrate(model, q, v * options.dt)
         if not (np.all(np.isfinite(v)) and np.abs(v).max() < MAX_SPEED and q[2] > MIN_BASE_HEIGHT):
-            raise DivergenceError(f"the motion diverged at t = {t:.3f} s (base height {q[2]:.2f} m, largest "
+            raise DivergenceError(t, f"the motion diverged at t = {t:.3f} s (base height {q[2]:.2f} m, largest "
                                   f"speed {np.abs(v).max():.0f}): the stack could not keep the robot balanced")
     return Motion(np.arange(steps) * options.dt, out["q"], out["v"], out["a"], out["tau"], frames,
                   np.array([idyn.surfaces[f].vertices for f in frames]), f_vertices, active, out["zmp"], out["com"],

@@ -144,8 +144,9 @@ def _least_squares(C: np.ndarray, d: np.ndarray, damping: float = 0.0):
     return Q[:, :rank] @ y, Q[:, rank:]
 
 
-def _level_qp(space: _Subspace, level: Level):
-    """QP in (z, w) for one level: min ½‖w‖² + ½ε‖z‖² s.t. lb <= A x − w <= ub, held rows.
+def _level_qp(space: _Subspace, level: Level, proxqp: bool = True):
+    """QP in (z, w) for one level: min ½‖w‖² + ½ε‖z‖² s.t. lb <= A x − w <= ub, held rows (daqp, then
+    ProxQP where `proxqp`).
 
     One row per level row with w free in sign: at the optimum w is the signed distance of A x to
     [lb, ub], so ‖w‖ is the level's violation norm (eq. 12-14) and an equality row is simply lb == ub.
@@ -174,6 +175,8 @@ def _level_qp(space: _Subspace, level: Level):
         z = _equality_level_qp(space, level, C, Ax0)
         if z is not None:
             return z, _FALLBACK
+    if not proxqp:
+        return None, exitflag
     # Last resort on a degenerate level: ProxQP, whose proximal method takes the semidefinite cost and
     # dependent rows as they are (counted in Solution.info["fallbacks"]).
     H[np.arange(r), np.arange(r)] = 0.0
@@ -202,7 +205,10 @@ def _equality_level_qp(space: _Subspace, level: Level, C: np.ndarray, Ax0: np.nd
     return None
 
 
-def solve(levels: list[Level], n: int | None = None) -> Solution:
+def solve(levels: list[Level], n: int | None = None, proxqp: bool = True) -> Solution:
+    """The cascade (module docstring). `proxqp=False` leaves out the ProxQP fallback: a level where
+    daqp fails is then a solver failure at once (WorkingSetSolver first tries its screened rows so, as a
+    ProxQP solve that runs to its iteration limit costs 0.5-0.8 s where daqp on all rows takes 20 ms)."""
     n = check_levels(levels, n)
     space = _Subspace(n)
     qp_solves = fallbacks = 0
@@ -236,7 +242,7 @@ def solve(levels: list[Level], n: int | None = None) -> Solution:
             space.hold_inequalities(level.A[~eq], level.lb[~eq], level.ub[~eq])
             space.fix_rows(level.A[eq])
             continue
-        z, exitflag = _level_qp(space, level)
+        z, exitflag = _level_qp(space, level, proxqp)
         qp_solves += 1
         fallbacks += exitflag == _FALLBACK
         if z is None:

@@ -37,10 +37,11 @@ class WorkingSetSolver:
             for k in screened:
                 if not keeps[k].all():
                     sub[k] = levels[k].subset(keeps[k])
-            sol = solve(sub, n)
+            sol = solve(sub, n, proxqp=False)
             if not sol.ok:
-                # Without screening: the answer is then the full hierarchy's up to the failed level (the
-                # screened one's may break a row it left out), and the failure may not recur.
+                # Without screening, and with the ProxQP fallback: the answer is then the full hierarchy's up
+                # to the failed level (the screened one's may break a row it left out), and daqp often
+                # solves on all rows what it called infeasible on the screened ones (05_12 at 3.7 s).
                 sol = solve(levels, n)
                 return sol if sol.ok else make_solution(levels, sol.x, sol.status, sol.failed_level,
                                                         sol.message, dict(sol.info, screening_rounds=rounds))

@@ -2,12 +2,14 @@
 
 With edits, the stack is run twice: first posture-only (the "baseline", which the paper analyses to
 place its edits, and the "without" of every with/without figure), then with the edits, whose `auto`
-windows, frequencies and phases are resolved on the reference and the baseline in between.
+windows, frequencies and phases are resolved on the reference and the baseline in between. A run
+that falls or meets a QP failure is run again with the reference held back there (control/reshape.py).
 Nothing is written to the output folder before everything has been computed.
 """
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -17,9 +19,10 @@ from ..analysis import dynamics_metrics
 from ..analysis.effects import frame_series, operational_effect, pd_filtering, slide_effect
 from ..analysis.wavelet import fit_amplitude, oscillation_windows, salient_scale, scalogram
 from ..analysis.zmp import single_foot_intervals
-from ..control import DynamicsOptions, ReferenceTrajectory, run_inverse_dynamics
+from ..control import DynamicsOptions, ReferenceTrajectory
 from ..control.edits import AXES, add_operational_edit, add_slide
 from ..control.loop import Motion, default_stack
+from ..control.reshape import ReshapedRun, run_reshaped
 from ..control.stack import Stack, Window
 from ..control.tasks import constant, keyframes, sinusoid
 from ..errors import InputError
@@ -40,6 +43,8 @@ class ScenarioRun:
     motion: Motion
     baseline: Motion | None
     edits: list[dict]
+    reshaped: ReshapedRun                     # how the motion's run was held back (control/reshape.py)
+    reshaped_baseline: ReshapedRun | None = None
     metrics: dict = field(default_factory=dict)
     replays: dict = field(default_factory=dict)   # the MuJoCo replays, by name (for the report)
 
@@ -79,21 +84,28 @@ def execute(loaded: LoadedScenario, duration: float | None = None, progress: boo
     robot, bodies = prepare(loaded)
     reference_motion, report, hit = cached_retarget(bodies, robot, loaded.mocap_path, spec.retarget.bvh_scale)
     report = {**report, "mocap": str(loaded.mocap_path), "cached": hit}
-    reference = ReferenceTrajectory(reference_motion, robot)
+    reference = ReferenceTrajectory(reference_motion, robot)   # the demonstration: what the metrics compare to
     options = _options(spec)
     duration = duration if duration is not None else spec.dynamics.duration
-    stack = base_stack(spec, robot, reference)
-    baseline = run_inverse_dynamics(robot, reference, stack, options, duration, progress)
+    notify = (lambda message: print(message, file=sys.stderr, flush=True)) if progress else None
+    baseline = run_reshaped(robot, reference_motion, lambda trajectory: base_stack(spec, robot, trajectory),
+                            options, duration, progress, notify=notify)
     if not spec.edits:
-        return ScenarioRun(loaded, robot, reference, report, baseline, None, [])
-    edits = [_resolve(loaded, i, edit, robot, reference, baseline, options) for i, edit in enumerate(spec.edits)]
+        return ScenarioRun(loaded, robot, reference, report, baseline.motion, None, [], baseline)
+    edits = [_resolve(loaded, i, edit, robot, reference, baseline.motion, options) for i, edit in enumerate(spec.edits)]
     # An edit entirely after the simulated span (a shortened run) is left out.
-    edits = [e for e in edits if e is not None and min(w[0] for w in e["windows"]) < baseline.t[-1]]
-    stack = base_stack(spec, robot, reference)
-    for edit in edits:
-        _apply(edit, stack, robot, reference)
-    motion = run_inverse_dynamics(robot, reference, stack, options, duration, progress)
-    return ScenarioRun(loaded, robot, reference, report, motion, baseline, edits)
+    edits = [e for e in edits if e is not None and min(w[0] for w in e["windows"]) < baseline.motion.t[-1]]
+
+    def edited_stack(trajectory: ReferenceTrajectory) -> Stack:
+        stack = base_stack(spec, robot, trajectory)
+        for edit in edits:   # x_o from the trajectory followed: an edit offsets a held pose where it is held
+            _apply(edit, stack, robot, trajectory)
+        return stack
+
+    # The edited run starts from the baseline's holds (and may add its own).
+    edited = run_reshaped(robot, reference_motion, edited_stack, options, duration, progress, baseline.holds,
+                          notify=notify)
+    return ScenarioRun(loaded, robot, reference, report, edited.motion, baseline.motion, edits, edited, baseline)
 
 
 # ----- edits: resolve `auto`, then add them to the stack -----
@@ -190,9 +202,11 @@ def measure(run: ScenarioRun, dt: float) -> dict:
     robot, motion = run.robot, run.motion
     metrics = {"retarget": run.retarget_report,
                "dynamics": dynamics_metrics(motion, robot, run.reference, motion.step_times, dt)}
+    metrics["dynamics"]["reshaped"] = run.reshaped.summary()
     if run.baseline is not None:
         metrics["dynamics_baseline"] = dynamics_metrics(run.baseline, robot, run.reference,
                                                         run.baseline.step_times, dt)
+        metrics["dynamics_baseline"]["reshaped"] = run.reshaped_baseline.summary()
     metrics["validation"], run.replays = validate(robot, motion, run.reference)
     baseline = run.baseline if run.baseline is not None else motion
     effects = []

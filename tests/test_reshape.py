@@ -1,0 +1,134 @@
+"""Reshaping: the reference held back where the stack cannot follow it, and the run done again."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from dynamimic.control import default_stack
+from dynamimic.control.loop import DivergenceError
+from dynamimic.control.reference import standing_reference
+from dynamimic.control.reshape import (AFTER, FIRST_SHARE, LEAD, RAMP, Hold, held_back, run_reshaped,
+                                       strengthened)
+from dynamimic.control.inverse_dynamics import InverseDynamics
+from dynamimic.hqp import WorkingSetSolver
+
+
+def swaying_reference(robot, duration=3.0):
+    """half_sitting with the torso's yaw swinging ±0.4 rad at 1 Hz, the left sole lifting over
+    [1.2, 1.6] s and the right over [2.0, 2.4] s (contacts only: the poses keep both soles down)."""
+    reference = standing_reference(robot, duration)
+    i = robot.joint_q_index("torso_1_joint")
+    reference.q[:, i] += 0.4 * np.sin(2 * np.pi * reference.t)
+    t = reference.t
+    reference.contact[(t > 1.2) & (t < 1.6), 0] = False
+    reference.contact[(t > 2.0) & (t < 2.4), 1] = False
+    return reference, i
+
+
+def test_a_hold_pulls_q_toward_its_start_pose_and_keeps_the_soles_down_inside_only(talos):
+    reference, i = swaying_reference(talos)
+    hold = Hold(0.9, 1.8, 1.0)
+    held = held_back(reference, [hold], talos.model)
+    t = reference.t
+    outside = (t < hold.start) | (t > hold.end + RAMP)
+    np.testing.assert_array_equal(held.q[outside], reference.q[outside])
+    inside = (t >= hold.start + RAMP) & (t <= hold.end)
+    anchor = reference.q[np.searchsorted(t, hold.start)]
+    np.testing.assert_allclose(held.q[inside], np.tile(anchor, (inside.sum(), 1)), atol=1e-12)
+    ramp = (t > hold.start) & (t < hold.start + RAMP)   # in between, closer to the anchor than q* is
+    gap, ref_gap = np.abs(held.q[ramp, i] - anchor[i]), np.abs(reference.q[ramp, i] - anchor[i])
+    assert np.all(gap < ref_gap) and np.all(np.diff(gap / ref_gap) < 0)   # by a share rising to 1
+    np.testing.assert_allclose(np.linalg.norm(held.q[:, 3:7], axis=1), 1.0, atol=1e-12)
+    # the left's lift-off at 1.2 s lies inside the hold: dropped; the right's at 2.0 s is outside: kept
+    assert held.contact[:, 0].all()
+    np.testing.assert_array_equal(held.contact[:, 1], reference.contact[:, 1])
+
+
+def test_a_half_share_goes_halfway_on_the_manifold(talos):
+    reference, _ = swaying_reference(talos)
+    hold = Hold(0.5, 2.0, 0.5)
+    held = held_back(reference, [hold], talos.model)
+    k = int(np.searchsorted(reference.t, 1.5))
+    anchor = reference.q[np.searchsorted(reference.t, hold.start)]
+    expected = pin.interpolate(talos.model, reference.q[k], anchor, 0.5)
+    np.testing.assert_allclose(held.q[k], expected, atol=1e-12)
+
+
+def test_holds_grow_where_the_runs_keep_failing(talos):
+    reference, _ = swaying_reference(talos, 6.0)
+    reference.contact[(reference.t > 2.0) & (reference.t < 2.4), 1] = True
+    first = strengthened([], 3.5, reference)
+    # starts at the last double support LEAD before the failure: the left is up until 1.6 s, so 2.5 s
+    assert first == [Hold(pytest.approx(3.5 - LEAD), pytest.approx(3.5 + AFTER), FIRST_SHARE)]
+    second = strengthened(first, 3.6, reference)
+    assert second == [Hold(first[0].start, pytest.approx(3.6 + AFTER), 1.0)]
+    third = strengthened(second, 3.7, reference)
+    assert third[0].share == 1.0 and third[0].start <= second[0].start - LEAD
+    assert third[0].start >= 1.6 - 1e-9 or third[0].start <= 1.2 + 1e-9   # never while the left is up
+    # a failure far from the holds gets its own; holds that come to overlap merge
+    far = strengthened(third, 5.8, reference)
+    assert len(far) == 2 and far[1].share == FIRST_SHARE
+    assert len(strengthened([Hold(1.0, 2.0, 1.0), Hold(2.2, 3.0, 0.5)], 2.1, reference)) == 1
+
+
+def torso_speed(stack, t: float) -> float:
+    """The largest reference speed (rad/s) of the torso posture task at t."""
+    task = next(e.task for e in stack.tasks if e.task.name == "posture:torso")
+    return float(np.abs(task.target(t)[1]).max())
+
+
+def test_a_run_that_fails_where_q_moves_fast_completes_once_held_back(talos, monkeypatch):
+    """The QP is made to fail while the torso's reference turns faster than 1 rad/s inside [1.5, 2.5] s
+    (a stand-in for a motion beyond the robot): the first run stops there, the held-back runs get
+    through, and the motion is the stack's physical answer on the held reference."""
+    from test_dynamics import check_physics
+
+    reference, _ = swaying_reference(talos)
+    reference.contact[:] = True
+    step = InverseDynamics.step
+
+    def failing_step(self, t, q, v):
+        res = step(self, t, q, v)
+        if 1.5 <= t <= 2.5 and torso_speed(self.stack, t) > 1.0:
+            res.solution.status, res.solution.message = "solver_failure", "made to fail"
+        return res
+
+    monkeypatch.setattr(InverseDynamics, "step", failing_step)
+    messages = []
+    run = run_reshaped(talos, reference, lambda trajectory: default_stack(talos, trajectory),
+                       notify=messages.append)
+    assert run.motion.hqp_failures == 0 and run.motion.t[-1] == pytest.approx(reference.t[-1])
+    assert run.stops and all("made to fail" in s for s in run.stops) and len(messages) == len(run.stops)
+    assert run.holds and all(h.start <= 1.5 - LEAD + 1e-9 for h in run.holds)
+    check_physics(run.motion, talos, stride=50)
+    summary = run.summary()
+    assert summary["held_s"] > 0 and len(summary["stopped_runs"]) == len(run.stops)
+
+
+def test_runs_that_keep_failing_end_in_an_error_that_names_the_holds(talos, monkeypatch):
+    """A step that breaks the physics from 0.5 s on, whatever the reference: the holds grow until they
+    cannot, the last run stops too, and the error says where the motion was held back."""
+    reference, _ = swaying_reference(talos, 1.0)
+    reference.contact[:] = True
+    real = WorkingSetSolver.solve
+    step = InverseDynamics.step
+    now = [0.0]
+
+    def timed_step(self, t, q, v):
+        now[0] = t
+        return step(self, t, q, v)
+
+    def broken(self, levels, n):
+        sol = real(self, levels, n)
+        if now[0] >= 0.5:
+            sol.x = sol.x.copy()
+            sol.x[talos.nv:] -= 1.0   # every force variable pushed below its bound
+            sol.slacks = [level.violation(sol.x) for level in levels]
+        return sol
+
+    monkeypatch.setattr(InverseDynamics, "step", timed_step)
+    monkeypatch.setattr(WorkingSetSolver, "solve", broken)
+    with pytest.raises(DivergenceError, match=r"at t = 0\.500 s .* held back over \[0\.00, 1\.00\] s \(share 1\)"):
+        run_reshaped(talos, reference, lambda trajectory: default_stack(talos, trajectory), max_runs=4)
