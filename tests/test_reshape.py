@@ -12,7 +12,6 @@ from dynamimic.control.reference import standing_reference
 from dynamimic.control.reshape import (AFTER, FIRST_SHARE, LEAD, RAMP, Hold, held_back, run_reshaped,
                                        strengthened)
 from dynamimic.control.inverse_dynamics import InverseDynamics
-from dynamimic.hqp import WorkingSetSolver
 
 
 def swaying_reference(robot, duration=3.0):
@@ -79,56 +78,46 @@ def torso_speed(stack, t: float) -> float:
     return float(np.abs(task.target(t)[1]).max())
 
 
-def test_a_run_that_fails_where_q_moves_fast_completes_once_held_back(talos, monkeypatch):
-    """The QP is made to fail while the torso's reference turns faster than 1 rad/s inside [1.5, 2.5] s
-    (a stand-in for a motion beyond the robot): the first run stops there, the held-back runs get
-    through, and the motion is the stack's physical answer on the held reference."""
+class FailingSteps:
+    """InverseDynamics.step whose answer breaks the physics wherever `fails(step, t)` says."""
+
+    def __init__(self, monkeypatch, fails):
+        real = InverseDynamics.step
+
+        def step(idyn, t, q, v):
+            res = real(idyn, t, q, v)
+            if fails(idyn, t):
+                res.physical_violation = 1.0
+            return res
+
+        monkeypatch.setattr(InverseDynamics, "step", step)
+
+
+def test_a_run_that_falls_where_q_moves_fast_completes_once_held_back(talos, monkeypatch):
+    """A step is made to break the physics while the torso's reference turns faster than 1 rad/s inside
+    [1.5, 2.5] s (a stand-in for a motion beyond the robot): the first run stops there, the held-back runs
+    get through, and the motion is the stack's physical answer on the held reference."""
     from test_dynamics import check_physics
 
     reference, _ = swaying_reference(talos)
     reference.contact[:] = True
-    step = InverseDynamics.step
-
-    def failing_step(self, t, q, v):
-        res = step(self, t, q, v)
-        if 1.5 <= t <= 2.5 and torso_speed(self.stack, t) > 1.0:
-            res.solution.status, res.solution.message = "solver_failure", "made to fail"
-        return res
-
-    monkeypatch.setattr(InverseDynamics, "step", failing_step)
+    FailingSteps(monkeypatch, lambda idyn, t: 1.5 <= t <= 2.5 and torso_speed(idyn.stack, t) > 1.0)
     messages = []
     run = run_reshaped(talos, reference, lambda trajectory: default_stack(talos, trajectory),
                        notify=messages.append)
     assert run.motion.hqp_failures == 0 and run.motion.t[-1] == pytest.approx(reference.t[-1])
-    assert run.stops and all("made to fail" in s for s in run.stops) and len(messages) == len(run.stops)
+    assert run.stops and all("at t = " in s for s in run.stops) and len(messages) == len(run.stops)
     assert run.holds and all(h.start <= 1.5 - LEAD + 1e-9 for h in run.holds)
     check_physics(run.motion, talos, stride=50)
     summary = run.summary()
     assert summary["held_s"] > 0 and len(summary["stopped_runs"]) == len(run.stops)
 
 
-def test_runs_that_keep_failing_end_in_an_error_that_names_the_holds(talos, monkeypatch):
-    """A step that breaks the physics from 0.5 s on, whatever the reference: the holds grow until they
-    cannot, the last run stops too, and the error says where the motion was held back."""
+def test_runs_that_keep_falling_end_in_an_error_that_names_the_holds(talos, monkeypatch):
+    """Steps that break the physics from 0.5 s on, whatever the reference: the holds grow until they
+    cannot, and the error says where the motion was held back."""
     reference, _ = swaying_reference(talos, 1.0)
     reference.contact[:] = True
-    real = WorkingSetSolver.solve
-    step = InverseDynamics.step
-    now = [0.0]
-
-    def timed_step(self, t, q, v):
-        now[0] = t
-        return step(self, t, q, v)
-
-    def broken(self, levels, n):
-        sol = real(self, levels, n)
-        if now[0] >= 0.5:
-            sol.x = sol.x.copy()
-            sol.x[talos.nv:] -= 1.0   # every force variable pushed below its bound
-            sol.slacks = [level.violation(sol.x) for level in levels]
-        return sol
-
-    monkeypatch.setattr(InverseDynamics, "step", timed_step)
-    monkeypatch.setattr(WorkingSetSolver, "solve", broken)
+    FailingSteps(monkeypatch, lambda idyn, t: t >= 0.5)
     with pytest.raises(DivergenceError, match=r"at t = 0\.500 s .* held back over \[0\.00, 1\.00\] s \(share 1\)"):
-        run_reshaped(talos, reference, lambda trajectory: default_stack(talos, trajectory), max_runs=4)
+        run_reshaped(talos, reference, lambda trajectory: default_stack(talos, trajectory))

@@ -36,8 +36,8 @@ MIN_BASE_HEIGHT = 0.2   # m
 
 
 class DivergenceError(RuntimeError):
-    """The motion left the physically meaningful range (the stack could not keep the robot balanced),
-    or, in a strict run, a level's QP failed; `t` is the instant (s)."""
+    """The motion left the physically meaningful range (the stack could not keep the robot balanced);
+    `t` is the instant (s)."""
 
     def __init__(self, t: float, message: str):
         super().__init__(message)
@@ -187,10 +187,9 @@ def start_configuration(robot: RobotModel, reference: ReferenceTrajectory, stack
 
 def run_inverse_dynamics(robot: RobotModel, reference: ReferenceTrajectory, stack: Stack,
                          options: DynamicsOptions | None = None, duration: float | None = None,
-                         progress: bool | None = None, strict: bool = False) -> Motion:
+                         progress: bool | None = None) -> Motion:
     """Integrate the stack at dt from rest in the reference's first configuration (semi-implicit Euler
-    on the manifold: v ← v + q̈ dt, q ← integrate(q, v dt)). `strict` stops at the first HQP failure
-    (a DivergenceError) instead of counting it in Motion.hqp_failures."""
+    on the manifold: v ← v + q̈ dt, q ← integrate(q, v dt))."""
     options = options or DynamicsOptions()
     duration = reference.duration if duration is None else min(duration, reference.duration)
     steps = int(round(duration / options.dt)) + 1
@@ -223,8 +222,6 @@ def run_inverse_dynamics(robot: RobotModel, reference: ReferenceTrajectory, stac
                      "the HQP's answer (reported optimal)")
             raise DivergenceError(t, f"at t = {t:.3f} s {cause} breaks the dynamics, contact or force rows by "
                                   f"{res.physical_violation:.2g}, so no physical step exists for the stack here")
-        if strict and not res.solution.ok:
-            raise DivergenceError(t, f"at t = {t:.3f} s the HQP failed ({res.solution.message})")
         failures += not res.solution.ok
         out["q"][k], out["v"][k], out["a"][k], out["tau"][k] = q, v, res.a, res.tau
         out["com"][k] = idyn.data.com[0]

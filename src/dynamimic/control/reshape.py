@@ -3,15 +3,16 @@
 The stack follows q*(t) as far as the robot's dynamics allow at each instant, but nothing in it looks
 ahead. A lunge deeper than the knees' torques can hold (CMU 05_09 at 9.3 s), joints swung toward their
 limits faster than they can brake (05_12 at 4.4 s), a step whose weight shift comes too late: the robot
-falls (DivergenceError) or a level's QP fails there. The reshaping makes such a span less demanding and
-runs the whole motion again, until it completes with no HQP failure:
+falls there (DivergenceError; a level whose QP fails is only counted, in Motion.hqp_failures: the levels
+below it still solve, and most such steps are isolated). The reshaping makes the span before a fall less
+demanding and runs the whole motion again, until it completes:
 
 * a hold is a span [start, end] over which q*(t) is pulled toward the reference's pose at `start` by
   a share (FIRST_SHARE at first, then 1: the pose is held), blended in and out over RAMP s (minimum
   jerk), and over which no sole lifts off (the swings that start in it are dropped; landings stay);
 * `start` is the last instant at least LEAD s before the failure at which every sole is down in the
   reference: the held pose is a double-support one, which the robot went through upright;
-* a failure inside a hold, or within RAMP + AFTER after it, strengthens that hold: its share rises to
+* a fall inside a hold, or within RAMP + AFTER after it, strengthens that hold: its share rises to
   1, its end moves to AFTER past the failure, and once the pose is held, its start moves earlier.
 
 Each run starts from rest at t = 0: the reference's smoothing is zero-phase, so a hold also changes q*
@@ -38,7 +39,7 @@ RAMP = 0.3          # s: a hold blends in after its start and out after its end
 LEAD = 1.0          # s: a hold starts this long before the failure at least (05_12's joints build speed ~0.7 s)
 AFTER = 0.5         # s: and ends this long after it
 FIRST_SHARE = 0.5   # how far the first hold at a place pulls q* toward its start pose
-MAX_RUNS = 6        # strict runs (stopped at the first HQP failure); then one run that counts failures
+MAX_RUNS = 6        # runs in all, each from t = 0
 
 
 @dataclass(frozen=True)
@@ -104,7 +105,7 @@ def hold_start(reference: ReferenceMotion, before: float) -> float:
 
 
 def strengthened(holds: list[Hold], t_fail: float, reference: ReferenceMotion) -> list[Hold]:
-    """The holds after a failure at t_fail of a run that followed `reference` held back over them."""
+    """The holds after a fall at t_fail of a run that followed `reference` held back over them."""
     for i, hold in enumerate(holds):
         if hold.start <= t_fail <= hold.end + RAMP + AFTER:
             end = max(hold.end, t_fail + AFTER)
@@ -133,24 +134,22 @@ def run_reshaped(robot: RobotModel, reference: ReferenceMotion, build_stack: Cal
                  progress: bool | None = None, holds: list[Hold] = (), max_runs: int = MAX_RUNS,
                  notify: Callable[[str], None] | None = None) -> ReshapedRun:
     """Run the stack that `build_stack` makes on the reference held back over `holds`; where a run
-    falls or a QP fails, strengthen the holds (strengthened) and run again, up to `max_runs` strict
-    runs; then one last run that counts HQP failures instead of stopping. A DivergenceError from that
-    one (or when the holds cannot grow) says where the runs stopped. `notify` hears of each new run."""
+    falls (DivergenceError), strengthen the holds (strengthened) and run again, `max_runs` runs at most.
+    Where the last run falls too, or the holds cannot grow, its DivergenceError says where the motion
+    was held back and why the runs stopped. `notify` hears of each new run."""
     holds, stops = list(holds), []
-    strict = True
     while True:
         trajectory = ReferenceTrajectory(held_back(reference, holds, robot.model), robot)
         try:
-            motion = run_inverse_dynamics(robot, trajectory, build_stack(trajectory), options, duration,
-                                          progress, strict=strict)
+            motion = run_inverse_dynamics(robot, trajectory, build_stack(trajectory), options, duration, progress)
             return ReshapedRun(motion, trajectory, holds, stops)
         except DivergenceError as e:
             stops.append(str(e))
-            if not strict:
-                raise DivergenceError(e.t, f"{e}; the motion was held back over {_spans(holds)} after the "
-                                      f"earlier runs stopped: {'; '.join(stops[:-1])}") from None
             grown = strengthened(holds, e.t, trajectory.reference)
-            strict = len(stops) < max_runs and grown != holds
+            if len(stops) >= max_runs or grown == holds:
+                held = f"; the motion was held back over {_spans(holds)}" if holds else ""
+                earlier = f" (the earlier runs: {'; '.join(stops[:-1])})" if len(stops) > 1 else ""
+                raise DivergenceError(e.t, f"{e}{held}{earlier}") from None
             holds = grown
             if notify:
                 notify(f"reshaping: {e}; running again held back over {_spans(holds)}")
