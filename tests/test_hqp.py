@@ -263,3 +263,22 @@ def test_a_level_where_both_qp_solvers_fail_is_held_and_the_levels_below_still_s
     assert np.linalg.norm(sol.slacks[0]) < 1e-9
     assert np.linalg.norm(sol.slacks[1]) <= np.linalg.norm(forced.violation(x_top)) + 1e-9
     assert np.linalg.norm(sol.slacks[2]) < 1e-7      # 12 variables: room for the level below (QP ε 1e-8)
+
+
+def test_a_level_known_feasible_is_met_exactly_where_the_slack_qp_is_biased():
+    """A row that only a large x can meet (a small singular value): the slack QP's proximal term leaves
+    it violated by about ε/σ² of its target; flagged `feasible`, it is met as a constraint, and the
+    levels below still get their optimum."""
+    n = 4
+    A = np.zeros((1, n))
+    A[0, 0] = 1e-3   # x0 >= 1000 meets it
+    below = Level.equality(np.eye(n)[1:2], [2.0], "below")
+    biased = solve([Level(A, [1.0], [np.inf], "far"), below], n)
+    assert biased.slacks[0][0] > 1e-3        # the bias this flag removes (ε = 1e-8, σ = 1e-3: ~1 %)
+    exact = solve([Level(A, [1.0], [np.inf], "far", feasible=True), below], n)
+    assert exact.ok and exact.slacks[0][0] < 1e-8 and exact.x[0] == pytest.approx(1000.0, rel=1e-8)   # held to 1e-9 relative
+    assert np.linalg.norm(exact.slacks[1]) < 1e-9
+    # rows that cannot all hold: the constrained solve finds none, and the level is solved as any other
+    clash = Level(np.vstack([np.eye(n)[:1], -np.eye(n)[:1]]), [1.0, 1.0], [np.inf, np.inf], "clash", feasible=True)
+    sol = solve([clash, below], n)
+    assert sol.ok and np.linalg.norm(sol.slacks[0]) == pytest.approx(np.sqrt(2.0), rel=1e-6)

@@ -9,8 +9,8 @@ import pytest
 from dynamimic.control import default_stack
 from dynamimic.control.loop import DivergenceError
 from dynamimic.control.reference import standing_reference
-from dynamimic.control.reshape import (AFTER, FIRST_SHARE, LEAD, RAMP, Hold, held_back, run_reshaped,
-                                       strengthened)
+from dynamimic.control.reshape import (AFTER, FIRST_SHARE, LEAD, RAMP, Hold, com_above_soles, held_back,
+                                       run_reshaped, strengthened)
 from dynamimic.control.inverse_dynamics import InverseDynamics
 
 
@@ -29,7 +29,7 @@ def swaying_reference(robot, duration=3.0):
 def test_a_hold_pulls_q_toward_its_start_pose_and_keeps_the_soles_down_inside_only(talos):
     reference, i = swaying_reference(talos)
     hold = Hold(0.9, 1.8, 1.0)
-    held = held_back(reference, [hold], talos.model)
+    held = held_back(reference, [hold], talos)
     t = reference.t
     outside = (t < hold.start) | (t > hold.end + RAMP)
     np.testing.assert_array_equal(held.q[outside], reference.q[outside])
@@ -48,11 +48,33 @@ def test_a_hold_pulls_q_toward_its_start_pose_and_keeps_the_soles_down_inside_on
 def test_a_half_share_goes_halfway_on_the_manifold(talos):
     reference, _ = swaying_reference(talos)
     hold = Hold(0.5, 2.0, 0.5)
-    held = held_back(reference, [hold], talos.model)
+    held = held_back(reference, [hold], talos)
     k = int(np.searchsorted(reference.t, 1.5))
     anchor = reference.q[np.searchsorted(reference.t, hold.start)]
     expected = pin.interpolate(talos.model, reference.q[k], anchor, 0.5)
     np.testing.assert_allclose(held.q[k], expected, atol=1e-12)
+
+
+def test_a_held_crouch_rises_toward_the_robots_nominal_com_height(talos):
+    """The held pose's base goes up by as much as its COM lies below the reference posture's (above the
+    soles), by the hold's share; where the pose is not lower, nothing rises."""
+    reference, _ = swaying_reference(talos)
+    nominal = com_above_soles(talos, talos.q_reference)
+    crouch = reference.q.copy()
+    for side in ("left", "right"):   # hips, knees and ankles bent further: the COM ~8 cm lower
+        crouch[:, talos.joint_q_index(f"leg_{side}_3_joint")] -= 0.3
+        crouch[:, talos.joint_q_index(f"leg_{side}_4_joint")] += 0.6
+        crouch[:, talos.joint_q_index(f"leg_{side}_5_joint")] -= 0.3
+    reference.q = crouch
+    drop = nominal - com_above_soles(talos, crouch[0])
+    assert drop > 0.03
+    for share in (0.5, 1.0):
+        held = held_back(reference, [Hold(0.5, 2.0, share)], talos)
+        k = int(np.searchsorted(reference.t, 1.5))
+        assert held.q[k, 2] - crouch[k, 2] == pytest.approx(share * drop, abs=1e-9)
+    upright, _ = swaying_reference(talos)
+    held = held_back(upright, [Hold(0.5, 2.0, 1.0)], talos)
+    np.testing.assert_allclose(held.q[:, 2], upright.q[:, 2], atol=1e-9)
 
 
 def test_holds_grow_where_the_runs_keep_failing(talos):

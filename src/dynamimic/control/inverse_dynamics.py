@@ -71,6 +71,7 @@ class StepResult:
     vertex_positions: dict[str, np.ndarray]
     solution: Solution
     physical_violation: float = 0.0       # the largest violation of a PHYSICAL_LEVELS row
+    physical_level: str = ""              # and its level
 
 
 def _on_the_floor(placement: pin.SE3) -> pin.SE3:
@@ -217,7 +218,7 @@ class InverseDynamics:
         bounds = np.zeros((idx.size, n))
         bounds[np.arange(idx.size), idx] = 1.0
         levels = [Level.equality(accel, np.concatenate(rhs), "contacts"),
-                  Level(bounds, np.concatenate(lo), np.concatenate(hi), "contact forces")]
+                  Level(bounds, np.concatenate(lo), np.concatenate(hi), "contact forces", feasible=True)]
         if caps:
             cap_hi = np.concatenate(cap_hi)
             levels.append(Level(np.vstack(caps), np.full(cap_hi.size, -np.inf), cap_hi, "weight transfer"))
@@ -271,8 +272,8 @@ class InverseDynamics:
         self._update_contacts(t)
         levels, n, contacts, dyn_A = self.levels(state)
         sol = self.solver.solve(levels, n)
-        violation = max((float(w.max()) for level, w in zip(levels, sol.slacks)
-                         if level.name in PHYSICAL_LEVELS and w.size), default=0.0)
+        violation, worst = max(((float(w.max()), level.name) for level, w in zip(levels, sol.slacks)
+                                if level.name in PHYSICAL_LEVELS and w.size), default=(0.0, ""))
         nv = self.model.nv
         x = sol.x
         tau = dyn_A[6:] @ x + self.data.nle[6:]
@@ -282,4 +283,4 @@ class InverseDynamics:
             forces[c.surface.frame] = c.vertex_forces(x[col:col + c.n_forces] * self.force_unit)
             positions[c.surface.frame] = c.vertex_positions(self.data)
             col += c.n_forces
-        return StepResult(x[:nv].copy(), tau, forces, positions, sol, violation)
+        return StepResult(x[:nv].copy(), tau, forces, positions, sol, violation, worst)

@@ -220,8 +220,9 @@ def run_inverse_dynamics(robot: RobotModel, reference: ReferenceTrajectory, stac
         if res.physical_violation > PHYSICAL_TOL:
             cause = (f"the HQP failed ({res.solution.message})" if not res.solution.ok else
                      "the HQP's answer (reported optimal)")
-            raise DivergenceError(t, f"at t = {t:.3f} s {cause} breaks the dynamics, contact or force rows by "
-                                  f"{res.physical_violation:.2g}, so no physical step exists for the stack here")
+            raise DivergenceError(t, f"at t = {t:.3f} s {cause} breaks the dynamics, contact or force rows "
+                                  f"(level {res.physical_level!r}) by {res.physical_violation:.2g}, so no "
+                                  "physical step exists for the stack here")
         failures += not res.solution.ok
         out["q"][k], out["v"][k], out["a"][k], out["tau"][k] = q, v, res.a, res.tau
         out["com"][k] = idyn.data.com[0]

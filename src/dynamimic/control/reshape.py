@@ -8,8 +8,9 @@ below it still solve, and most such steps are isolated). The reshaping makes the
 demanding and runs the whole motion again, until it completes:
 
 * a hold is a span [start, end] over which q*(t) is pulled toward the reference's pose at `start` by
-  a share (FIRST_SHARE at first, then 1: the pose is held), blended in and out over RAMP s (minimum
-  jerk), and over which no sole lifts off (the swings that start in it are dropped; landings stay);
+  a share (FIRST_SHARE at first, then 1: the pose is held), raised toward the robot's nominal COM
+  height, blended in and out over RAMP s (minimum jerk), and over which no sole lifts off (the swings
+  that start in it are dropped; landings stay);
 * `start` is the last instant at least LEAD s before the failure at which every sole is down in the
   reference: the held pose is a double-support one, which the robot went through upright;
 * a fall inside a hold, or within RAMP + AFTER after it, strengthens that hold: its share rises to
@@ -65,18 +66,32 @@ class ReshapedRun:
                 "held_s": round(sum(h.end - h.start for h in self.holds), 4), "stopped_runs": self.stops}
 
 
-def held_back(reference: ReferenceMotion, holds: list[Hold], model: pin.Model) -> ReferenceMotion:
+def held_back(reference: ReferenceMotion, holds: list[Hold], robot: RobotModel) -> ReferenceMotion:
     """The reference with q* pulled toward each hold's start pose (on the configuration manifold:
-    pinocchio.interpolate) and the lift-offs inside each hold removed."""
+    pinocchio.interpolate) and the lift-offs inside each hold removed. A held pose also rises toward
+    the robot's reference posture's COM height above its soles: the base goes up by as much as the
+    pose's COM lies below it, by the same share (the height task straightens the legs as far as the
+    stance lets them; the bent knees of 05_09's lunges sank at their torque limits, held or not)."""
     q, contact = reference.q.copy(), reference.contact.copy()
     t = reference.t - reference.t[0]
+    nominal = com_above_soles(robot, robot.q_reference)
     for hold in holds:
         anchor = reference.q[min(int(np.searchsorted(t, hold.start)), len(t) - 1)]
+        lift = max(0.0, nominal - com_above_soles(robot, anchor))
         weight = hold.share * _rise((t - hold.start) / RAMP) * (1.0 - _rise((t - hold.end) / RAMP))
         for k in np.flatnonzero(weight > 0.0):
-            q[k] = pin.interpolate(model, reference.q[k], anchor, weight[k])
+            q[k] = pin.interpolate(robot.model, reference.q[k], anchor, weight[k])
+            q[k, 2] += weight[k] * lift
         _keep_soles_down(contact, (t >= hold.start) & (t <= hold.end))
     return replace(reference, q=q, contact=contact)
+
+
+def com_above_soles(robot: RobotModel, q: np.ndarray) -> float:
+    """Height of the COM of configuration q above the lowest of the robot's soles (m)."""
+    data = robot.model.createData()
+    com = pin.centerOfMass(robot.model, data, q)
+    pin.updateFramePlacements(robot.model, data)
+    return float(com[2] - min(data.oMf[robot.frame_id(c.frame)].translation[2] for c in robot.contacts))
 
 
 def _rise(u: np.ndarray) -> np.ndarray:
@@ -139,7 +154,7 @@ def run_reshaped(robot: RobotModel, reference: ReferenceMotion, build_stack: Cal
     was held back and why the runs stopped. `notify` hears of each new run."""
     holds, stops = list(holds), []
     while True:
-        trajectory = ReferenceTrajectory(held_back(reference, holds, robot.model), robot)
+        trajectory = ReferenceTrajectory(held_back(reference, holds, robot), robot)
         try:
             motion = run_inverse_dynamics(robot, trajectory, build_stack(trajectory), options, duration, progress)
             return ReshapedRun(motion, trajectory, holds, stops)

@@ -187,6 +187,27 @@ def _level_qp(space: _Subspace, level: Level, proxqp: bool = True):
     return None, exitflag
 
 
+def _constrained_point(space: _Subspace, level: Level):
+    """min ½‖z‖² s.t. the level's rows and the held ones, as constraints (for a level known to be
+    feasible, Level.feasible); None where daqp finds no such point to 1e-9 (relative)."""
+    C = level.A @ space.Z
+    Ax0 = level.A @ space.x0
+    rows, lower, upper = [C], [np.maximum(level.lb - Ax0, -_BIG)], [np.minimum(level.ub - Ax0, _BIG)]
+    if space.Ain.shape[0]:
+        Ah0 = space.Ain @ space.x0
+        rows.append(space.Ain @ space.Z)
+        lower.append(np.maximum(space.lo - Ah0, -_BIG))
+        upper.append(np.minimum(space.hi - Ah0, _BIG))
+    A, lo, hi = np.vstack(rows), np.concatenate(lower), np.concatenate(upper)
+    sense = np.where(lo == hi, 5, 0).astype(np.intc)
+    z, _, exitflag, _ = daqp.solve(np.eye(space.free), np.zeros(space.free), A, hi, lo, sense, primal_tol=1e-10)
+    if exitflag < 1:
+        return None
+    Ax = A @ z
+    tol = FEASIBILITY_TOL * (1.0 + np.abs(Ax))
+    return z if np.all(Ax >= lo - tol) and np.all(Ax <= hi + tol) else None
+
+
 def _equality_level_qp(space: _Subspace, level: Level, C: np.ndarray, Ax0: np.ndarray):
     """min ‖C z − d‖² + ε‖z‖² over the held rows (ε ≤ 1e-4 · ‖C‖², a bias of that order on the level's
     least-squares compromise, only on levels where the (z, w) QP failed)."""
@@ -242,6 +263,15 @@ def solve(levels: list[Level], n: int | None = None, proxqp: bool = True) -> Sol
             space.hold_inequalities(level.A[~eq], level.lb[~eq], level.ub[~eq])
             space.fix_rows(level.A[eq])
             continue
+        if level.feasible:
+            z = _constrained_point(space, level)
+            if z is not None:
+                space.x0 = space.x0 + space.Z @ z
+                space.include_x0()
+                space.hold_inequalities(level.A[~eq], level.lb[~eq], level.ub[~eq])
+                space.fix_rows(level.A[eq])
+                qp_solves += 1
+                continue
         z, exitflag = _level_qp(space, level, proxqp)
         qp_solves += 1
         fallbacks += exitflag == _FALLBACK

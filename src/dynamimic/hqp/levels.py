@@ -26,6 +26,14 @@ class Level:
     the levels above leave free, so a direction that moves its rows only a little (a small singular
     value, near a singularity) is not bought with a huge Δx. λ = 0 (default) is the exact cascade; the
     reference solver only knows that one.
+
+    `feasible` says the caller knows the rows to hold together with the levels above (in the inverse
+    dynamics: the force bounds, which a free fall satisfies). The fast solver then looks for a point
+    that meets them as constraints, the least change from where the levels above left x, before the
+    slack QP: that QP's proximal term ε‖z‖² biases its answer by about ε/σ² of the level's violation, σ
+    the rows' smallest singular value on the free variables, which left force bounds violated by 1e-5
+    (05_09 at 5.2 s) where none need be. The answer is the same where both succeed (the slack QP's ε → 0
+    limit); where the constrained solve fails, the level is solved as any other.
     """
 
     A: np.ndarray
@@ -33,6 +41,7 @@ class Level:
     ub: np.ndarray
     name: str = ""
     damping: float = 0.0
+    feasible: bool = False
 
     def __post_init__(self):
         self.A = np.asarray(self.A, dtype=float)
@@ -65,7 +74,7 @@ class Level:
         """The level restricted to some rows (no re-validation: the rows were checked)."""
         sub = object.__new__(Level)
         sub.A, sub.lb, sub.ub, sub.name = self.A[rows], self.lb[rows], self.ub[rows], self.name
-        sub.damping = self.damping
+        sub.damping, sub.feasible = self.damping, self.feasible
         return sub
 
     @classmethod
