@@ -54,10 +54,12 @@ def run_clip(robot, path: Path) -> dict:
 def main(names: list[str]) -> None:
     robot = load_robot("talos")
     clips = names or sorted(p.name for p in MOCAP.glob("*.bvh"))
-    results = json.loads(RESULTS.read_text()) if RESULTS.is_file() else {"robot": "talos", "clips": {}}
     for name in clips:
         print(f"{name}:", flush=True)
-        results["clips"][name] = figures = run_clip(robot, MOCAP / name)
+        figures = run_clip(robot, MOCAP / name)
+        # read again before writing: clips may run in parallel processes, each merging its own
+        results = json.loads(RESULTS.read_text()) if RESULTS.is_file() else {"robot": "talos", "clips": {}}
+        results["clips"][name] = figures
         if figures["completed"]:
             held = figures["reshaped"]["held_s"]
             print(f"  completed {figures['seconds']:.1f} s in {figures['runs']} run(s), {figures['wall_s']:.0f} s wall; "

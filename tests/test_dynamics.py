@@ -247,3 +247,35 @@ def test_the_first_seconds_of_two_cmu_dances_run_through_physically(clip, talos)
     assert motion.hqp_failures == 0
     check_physics(motion, talos, stride=50)
     assert motion.q[:, 2].min() > 0.8 * motion.q[0, 2]   # the base never sinks: the robot stays up
+
+
+def test_a_motion_the_robot_cannot_perform_stops_the_run(talos):
+    """A joint over its URDF torque limit for 50 ms, or a sole in contact 1 cm from where its contact
+    began, is a fall (loop.Performability): brief excesses are not."""
+    from types import SimpleNamespace
+
+    from dynamimic.control.inverse_dynamics import DynamicsOptions, InverseDynamics
+    from dynamimic.control.loop import TORQUE_EXCESS_SPAN, DivergenceError, Performability, start_configuration
+
+    reference = ReferenceTrajectory(standing_reference(talos, 1.0), talos)
+    stack = default_stack(talos, reference)
+    options = DynamicsOptions()
+    idyn = InverseDynamics(talos, stack, options, 1.0)
+    idyn.update(0.0, start_configuration(talos, reference, stack), np.zeros(talos.nv))
+    idyn._update_contacts(0.0)
+    check = Performability(talos, options)
+    knee = talos.actuated_joint_names.index("leg_left_4_joint")
+    over = np.zeros(talos.nv - 6)
+    over[knee] = 1.05 * talos.model.effortLimit[6 + knee]
+    steps = int(round(TORQUE_EXCESS_SPAN / options.dt))
+    for k in range(steps - 1):          # just short of the span, then back under: no fall
+        check.check(k * options.dt, SimpleNamespace(tau=over), idyn)
+    check.check(0.1, SimpleNamespace(tau=np.zeros_like(over)), idyn)
+    for k in range(steps - 1):
+        check.check(k * options.dt, SimpleNamespace(tau=over), idyn)
+    with pytest.raises(DivergenceError, match="leg_left_4_joint has needed more than its torque limit for 50 ms"):
+        check.check(1.0, SimpleNamespace(tau=over), idyn)
+    contact = idyn.active["left_sole_link"]
+    contact.anchor = pin.SE3(contact.anchor.rotation, contact.anchor.translation + np.array([0.012, 0.0, 0.0]))
+    with pytest.raises(DivergenceError, match="left_sole_link has slid 12 mm"):
+        Performability(talos, options).check(0.0, SimpleNamespace(tau=np.zeros_like(over)), idyn)

@@ -33,6 +33,12 @@ SWING_FOOT_PRIORITY = 65.0
 
 MAX_SPEED = 50.0        # rad/s or m/s: beyond, the motion has diverged
 MIN_BASE_HEIGHT = 0.2   # m
+# A motion the robot cannot perform, though the integration goes on: a joint whose torque stays beyond
+# its motor's for TORQUE_EXCESS_SPAN (the torque-limit level, at 90 % of them, gives way only where the
+# joint-limit level above it forces it; 05_09 "completed" once at 39 times a limit; a few ms over, an
+# arm braking before its limit, is what a servo clips), or a sole in contact that slid (05_09: 20 cm).
+TORQUE_EXCESS_SPAN = 0.05   # s over the URDF's effort limit (checked where torque limits are on)
+MAX_SOLE_SLIP = 0.01        # m, in x-y from where its contact began
 
 
 class DivergenceError(RuntimeError):
@@ -200,6 +206,7 @@ def run_inverse_dynamics(robot: RobotModel, reference: ReferenceTrajectory, stac
         raise ValueError(f"robot {robot.name}: every sole needs the same number of vertices for motion.npz")
     nvtx = n_vert.pop()
     idyn = InverseDynamics(robot, stack, options, duration)
+    performable = Performability(robot, options)
     # Start at rest in the first reference configuration: the retargeted velocity at the first sample
     # is a finite difference of the capture's first frames, not consistent with the soles' contacts.
     q = start_configuration(robot, reference, stack)
@@ -235,6 +242,7 @@ def run_inverse_dynamics(robot: RobotModel, reference: ReferenceTrajectory, stac
             normal += f[:, 2].sum()
             moment += f[:, 2] @ p[:, :2]
         out["zmp"][k, :2] = moment / normal if normal > 1e-6 else idyn.data.com[0][:2]
+        performable.check(t, res, idyn)
         v = v + res.a * options.dt
         q = pin.integrate(model, q, v * options.dt)
         if not (np.all(np.isfinite(v)) and np.abs(v).max() < MAX_SPEED and q[2] > MIN_BASE_HEIGHT):
@@ -243,3 +251,29 @@ def run_inverse_dynamics(robot: RobotModel, reference: ReferenceTrajectory, stac
     return Motion(np.arange(steps) * options.dt, out["q"], out["v"], out["a"], out["tau"], frames,
                   np.array([idyn.surfaces[f].vertices for f in frames]), f_vertices, active, out["zmp"], out["com"],
                   robot.actuated_joint_names, failures, times, robot.name)
+
+
+class Performability:
+    """Raises a DivergenceError where a joint's torque has stayed beyond its URDF limit for
+    TORQUE_EXCESS_SPAN, or a sole in contact has slid MAX_SOLE_SLIP from where its contact began."""
+
+    def __init__(self, robot: RobotModel, options: DynamicsOptions):
+        limits = robot.model.effortLimit[6:]
+        self.names = robot.actuated_joint_names
+        self.limits = np.where(limits > 0, limits, np.inf) if options.torque_limits else np.full(len(limits), np.inf)
+        self.over = np.zeros(len(limits), dtype=int)   # consecutive steps over the limit, per joint
+        self.span = max(1, int(round(TORQUE_EXCESS_SPAN / options.dt)))
+
+    def check(self, t: float, res, idyn: InverseDynamics) -> None:
+        ratio = np.abs(res.tau) / self.limits
+        self.over = np.where(ratio > 1.0, self.over + 1, 0)
+        j = int(np.argmax(self.over))
+        if self.over[j] >= self.span:
+            raise DivergenceError(t, f"at t = {t:.3f} s {self.names[j]} has needed more than its torque limit "
+                                  f"for {TORQUE_EXCESS_SPAN * 1e3:.0f} ms ({res.tau[j]:.0f} N.m, {ratio[j]:.1f} times "
+                                  "it): the stack could not keep the motion performable")
+        for frame, contact in idyn.active.items():
+            slip = np.linalg.norm(idyn.data.oMf[contact.surface.frame_id].translation[:2] - contact.anchor.translation[:2])
+            if slip > MAX_SOLE_SLIP:
+                raise DivergenceError(t, f"at t = {t:.3f} s {frame} has slid {slip * 1e3:.0f} mm on the floor while "
+                                      "in contact: the stack could not keep the motion performable")

@@ -3,7 +3,8 @@
 The stack follows q*(t) as far as the robot's dynamics allow at each instant, but nothing in it looks
 ahead. A lunge deeper than the knees' torques can hold (CMU 05_09 at 9.3 s), joints swung toward their
 limits faster than they can brake (05_12 at 4.4 s), a step whose weight shift comes too late: the robot
-falls there (DivergenceError; a level whose QP fails is only counted, in Motion.hqp_failures: the levels
+falls there, or its motion stops being performable (a DivergenceError of the loop: torques beyond the
+motors', a sole sliding; a level whose QP fails is only counted, in Motion.hqp_failures: the levels
 below it still solve, and most such steps are isolated). The reshaping makes the span before a fall less
 demanding and runs the whole motion again, until it completes:
 
