@@ -61,8 +61,6 @@ class DynamicsOptions:
 PHYSICAL_LEVELS = ("dynamics", "contacts", "contact forces")
 PHYSICAL_TOL = 1e-4   # in the levels' units: N·m, m/s², force units of ~110 N (QP round-off stays below 1e-5)
 READY_MARGIN = 0.01  # m, inside the stance soles (already shrunk by sole_margin) for a lift-off
-LANDING_SPEED = 0.1  # m/s: a sole slower than this touches down (it then slides ~4 mm at most)
-LANDING_WAIT = 0.2   # s: the longest a landing waits for it
 
 
 @dataclass
@@ -114,7 +112,6 @@ class InverseDynamics:
         self._zero = np.zeros(nv)
         self._rest: dict[int, Level] = {}
         self._committed: set[tuple[str, float]] = set()   # lift-offs whose load ramp has begun
-        self._landings: dict[tuple[str, float], float] = {}  # (frame, window end) -> the planned landing
         tau_max = self.model.effortLimit[6:]
         self._torque_rows = np.flatnonzero(np.isfinite(tau_max) & (tau_max > 0))
         self._tau_max = tau_max[self._torque_rows] * options.torque_margin
@@ -132,7 +129,7 @@ class InverseDynamics:
     def _update_contacts(self, t: float) -> None:
         for schedule in self.stack.contacts:
             self._gate_lift_off(t, schedule)
-            on = schedule.active(t) and (schedule.frame in self.active or self._ready_to_land(t, schedule))
+            on = schedule.active(t)
             if on and schedule.frame not in self.active:
                 surface = self.surfaces[schedule.frame]
                 anchor = _on_the_floor(self.data.oMf[surface.frame_id])
@@ -156,23 +153,6 @@ class InverseDynamics:
             self._committed.add((schedule.frame, window.end))
         else:
             schedule.postpone_lift_off(window, t + self.options.transition + self.options.dt, MIN_SWING)
-
-    def _ready_to_land(self, t: float, schedule) -> bool:
-        """A sole touches down only once it moves slower than LANDING_SPEED: the swing task ranks below
-        the balance and the height and tracks the human's foot, which can still move at touch-down, and
-        a sole held where it touched down at 0.3-0.7 m/s slid 1 cm before the contact stopped it (05_02
-        at 4.94 s, 05_09 at 5.18 s). Until then the landing waits, LANDING_WAIT s at most; the start
-        of a run, and the end of a slide (§IV-C), land as they are."""
-        window = schedule.window_at(t)
-        if t <= 0.0 or any(c.end == window.start for c in schedule.cuts):
-            return True
-        fid = self.surfaces[schedule.frame].frame_id
-        speed = np.linalg.norm(pin.getFrameVelocity(self.model, self.data, fid, pin.LOCAL_WORLD_ALIGNED).linear)
-        planned = self._landings.setdefault((schedule.frame, window.end), window.start)
-        if speed <= LANDING_SPEED or t - planned >= LANDING_WAIT or window.end - t <= 2 * self.options.transition:
-            return True
-        schedule.postpone_landing(window, t + self.options.dt)
-        return False
 
     def _weight_on_the_others(self, frame: str) -> bool:
         data = self.data

@@ -75,10 +75,6 @@ class ContactSchedule:
         else:
             self.windows[k] = Window(window.start, end)
 
-    def postpone_landing(self, window: Window, start: float) -> None:
-        """Move the start of `window` (a landing) to `start`, which must lie before its end."""
-        self.windows[self.windows.index(window)] = Window(start, window.end)
-
     def window_at(self, t: float) -> Window | None:
         """The contact window that contains t, if any."""
         return next((w for w in self.windows if w.contains(t)), None)

@@ -21,8 +21,6 @@ from .reference import ReferenceTrajectory
 from .stack import ContactSchedule
 from .tasks import OperationalTask, State, min_jerk
 
-SAME_SWING_GAP = 0.01   # s: calls closer than this belong to one swing (a stance lasts far longer)
-
 
 class SwingTask(OperationalTask):
     def __init__(self, name: str, frame_id: int, schedule: ContactSchedule, reference: ReferenceTrajectory,
@@ -30,15 +28,10 @@ class SwingTask(OperationalTask):
         super().__init__(name, frame_id, [1] * 6, self._target, kp)
         self.schedule, self.reference, self.stance = schedule, reference, stance
         self._swing: tuple | None = None   # (lift-off t, landing t, o_0, landing offset)
-        self._last_t: float | None = None   # when rows was last asked: it is asked only while swinging
 
     def rows(self, t: float, state: State):
-        # A new swing is planned at lift-off; past the planned landing in the same swing (a landing
-        # that waits for the sole to slow down, InverseDynamics._ready_to_land) the landing pose is held.
-        same_swing = self._last_t is not None and 0.0 <= t - self._last_t < SAME_SWING_GAP
-        if self._swing is None or not same_swing:
+        if self._swing is None or not (self._swing[0] <= t <= self._swing[1]):
             self._swing = self._plan(t, state)
-        self._last_t = t
         return super().rows(t, state)
 
     def _plan(self, t: float, state: State) -> tuple:
