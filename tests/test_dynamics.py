@@ -233,8 +233,9 @@ def test_a_step_that_breaks_the_physics_stops_the_run(talos, monkeypatch):
 def test_the_first_seconds_of_two_cmu_dances_run_through_physically(clip, talos):
     """Two shared dances whose retargeted start leans 15-20 cm in front of turned-out soles (they fell
     within 0.2-0.8 s before the start was put over the soles and the balance target followed the weight
-    share): the first 4 s run with no HQP failure and the physics holds. (Later both still fall:
-    05_02 at about 6.2 s of 9.4, 05_09 at about 9.3 s of 9.5; see the notes of issue 4.)"""
+    share): the first 4 s run with no HQP failure and the physics holds, torques within the URDF's
+    limits and soles still (loop.Performability). (Further on, the plain loop stops: 05_09 at 5.18 s
+    with a stance sole sliding; bench/clips.py runs the clips to their end with the reshaping.)"""
     from conftest import MOCAP_DIR, require_shared_data
     from dynamimic.mocap import load_mocap
     from dynamimic.retarget.cache import cached_retarget

@@ -3,7 +3,8 @@
 With edits, the stack is run twice: first posture-only (the "baseline", which the paper analyses to
 place its edits, and the "without" of every with/without figure), then with the edits, whose `auto`
 windows, frequencies and phases are resolved on the reference and the baseline in between. A run
-that falls or meets a QP failure is run again with the reference held back there (control/reshape.py).
+that falls (or stops being performable) is run again with the reference held back there
+(control/reshape.py).
 Nothing is written to the output folder before everything has been computed.
 """
 
