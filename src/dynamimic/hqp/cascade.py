@@ -85,6 +85,11 @@ class _Subspace:
             self.lo = np.minimum(self.lo, Ax)
             self.hi = np.maximum(self.hi, Ax)
 
+    def held_rows(self):
+        """The held rows on z, bounds relative to x0 (clipped to ±1e30 for daqp): lo <= (Ain Z) z <= hi."""
+        Ah0 = self.Ain @ self.x0
+        return self.Ain @ self.Z, np.maximum(self.lo - Ah0, -_BIG), np.minimum(self.hi - Ah0, _BIG)
+
     def held_satisfied(self, x: np.ndarray) -> bool:
         if self.Ain.shape[0] == 0:
             return True
@@ -159,10 +164,10 @@ def _level_qp(space: _Subspace, level: Level, proxqp: bool = True):
     lower = [np.maximum(level.lb - Ax0, -_BIG)]
     upper = [np.minimum(level.ub - Ax0, _BIG)]
     if space.Ain.shape[0]:
-        Ah0 = space.Ain @ space.x0
-        rows.append(np.hstack([space.Ain @ space.Z, np.zeros((space.Ain.shape[0], m))]))
-        lower.append(np.maximum(space.lo - Ah0, -_BIG))
-        upper.append(np.minimum(space.hi - Ah0, _BIG))
+        Ch, lo_h, hi_h = space.held_rows()
+        rows.append(np.hstack([Ch, np.zeros((Ch.shape[0], m))]))
+        lower.append(lo_h)
+        upper.append(hi_h)
     lo, hi = np.concatenate(lower), np.concatenate(upper)
     sense = np.where(lo == hi, 5, 0).astype(np.intc)
     Aqp = np.vstack(rows)
@@ -194,10 +199,10 @@ def _constrained_point(space: _Subspace, level: Level):
     Ax0 = level.A @ space.x0
     rows, lower, upper = [C], [np.maximum(level.lb - Ax0, -_BIG)], [np.minimum(level.ub - Ax0, _BIG)]
     if space.Ain.shape[0]:
-        Ah0 = space.Ain @ space.x0
-        rows.append(space.Ain @ space.Z)
-        lower.append(np.maximum(space.lo - Ah0, -_BIG))
-        upper.append(np.minimum(space.hi - Ah0, _BIG))
+        Ch, lo_h, hi_h = space.held_rows()
+        rows.append(Ch)
+        lower.append(lo_h)
+        upper.append(hi_h)
     A, lo, hi = np.vstack(rows), np.concatenate(lower), np.concatenate(upper)
     sense = np.where(lo == hi, 5, 0).astype(np.intc)
     z, _, exitflag, _ = daqp.solve(np.eye(space.free), np.zeros(space.free), A, hi, lo, sense, primal_tol=1e-10)
@@ -214,9 +219,7 @@ def _equality_level_qp(space: _Subspace, level: Level, C: np.ndarray, Ax0: np.nd
     if space.Ain.shape[0] == 0:
         return None
     d = level.lb - Ax0
-    Ch = space.Ain @ space.Z
-    Ah0 = space.Ain @ space.x0
-    lo, hi = np.maximum(space.lo - Ah0, -_BIG), np.minimum(space.hi - Ah0, _BIG)
+    Ch, lo, hi = space.held_rows()
     CtC, Ctd = C.T @ C, C.T @ d
     scale = max(1.0, float(np.abs(CtC).max()))
     for eps in _EPS_LADDER:
@@ -335,12 +338,11 @@ def _least_norm(space: _Subspace) -> tuple[np.ndarray, bool]:
     x_proj = space.x0 - space.Z @ (space.Z.T @ space.x0)
     if space.held_satisfied(x_proj):
         return x_proj, True
-    Ch = space.Ain @ space.Z
-    Ah0 = space.Ain @ space.x0
-    lo = np.r_[np.full(space.free, -_BIG), np.maximum(space.lo - Ah0, -_BIG)]
-    hi = np.r_[np.full(space.free, _BIG), np.minimum(space.hi - Ah0, _BIG)]
+    Ch, lo_h, hi_h = space.held_rows()
+    lo = np.r_[np.full(space.free, -_BIG), lo_h]
+    hi = np.r_[np.full(space.free, _BIG), hi_h]
     for tol in (1e-10, 1e-8, 1e-6):
         z, _, exitflag, _ = daqp.solve(np.eye(space.free), space.Z.T @ space.x0, Ch, hi, lo, primal_tol=tol)
-        if exitflag >= 1 and _within(Ch @ z, lo[space.free:], hi[space.free:]):
+        if exitflag >= 1 and _within(Ch @ z, lo_h, hi_h):
             return space.x0 + space.Z @ z, True
     return space.x0, False
