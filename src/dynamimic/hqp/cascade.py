@@ -266,18 +266,13 @@ def solve(levels: list[Level], n: int | None = None, proxqp: bool = True) -> Sol
             space.hold_inequalities(level.A[~eq], level.lb[~eq], level.ub[~eq])
             space.fix_rows(level.A[eq])
             continue
-        if level.feasible:
-            z = _constrained_point(space, level)
-            if z is not None:
-                space.x0 = space.x0 + space.Z @ z
-                space.include_x0()
-                space.hold_inequalities(level.A[~eq], level.lb[~eq], level.ub[~eq])
-                space.fix_rows(level.A[eq])
-                qp_solves += 1
-                continue
-        z, exitflag = _level_qp(space, level, proxqp)
+        # A level known feasible is met as constraints (no violated row: only its equalities get fixed
+        # below); the slack QP where that fails, and for every other level.
+        z = _constrained_point(space, level) if level.feasible else None
+        if z is None:
+            z, exitflag = _level_qp(space, level, proxqp)
+            fallbacks += exitflag == _FALLBACK
         qp_solves += 1
-        fallbacks += exitflag == _FALLBACK
         if z is None:
             # The level stays where the levels above left it (its rows held there, so that no lower
             # level worsens it), and the cascade goes on: the levels below still get their optimum.
