@@ -12,7 +12,7 @@ stack:
     groups:
       left_arm: {priority: 110, kp: 50}   # the left arm's posture yields to the hand edit
   balance: {priority: 60, height_priority: 62, kp: 100}
-  swing_feet: {priority: 65, kp: 400}
+  swing_feet: {priority: 61, orientation_priority: 65, kp: 400}
 edits:
   - task: operational
     name: left hand out and up

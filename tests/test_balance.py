@@ -11,7 +11,7 @@ from dynamimic.control.balance import BALANCE_MARGIN, SHIFT_LEAD, SHIFT_PREVIEW,
 from dynamimic.control.contacts import flat_on_floor
 from dynamimic.control.reference import standing_reference
 from dynamimic.control.stack import ContactSchedule, Window
-from dynamimic.control.swing import SwingTask
+from dynamimic.control.swing import POSITION, SwingTask, SwingTrajectory
 from dynamimic.control.tasks import State
 
 
@@ -85,7 +85,7 @@ def test_swing_target_starts_at_the_foot_and_lands_flat_where_the_reference_step
     lift, land = 1.0, 1.6
     schedule = ContactSchedule(left.frame, [Window(-np.inf, lift), Window(land, np.inf)])
     stance = {right.frame_id: ContactSchedule(right.frame, [Window(-np.inf, np.inf)])}
-    task = SwingTask("swing", left.frame_id, schedule, reference, stance, 400.0)
+    task = SwingTask("swing", SwingTrajectory(left.frame_id, schedule, reference, stance), [1] * 6, 400.0)
     q = reference.configuration(0.0)
     q[talos.joint_q_index("leg_left_3_joint")] -= 0.2   # the left foot off the floor and tilted
     state = state_at(talos, q, lift + 1e-3)
@@ -100,3 +100,36 @@ def test_swing_target_starts_at_the_foot_and_lands_flat_where_the_reference_step
     assert np.allclose(end[:2], state.data.oMf[right.frame_id].translation[:2] + step, atol=1e-9)
     assert abs(end[2]) < 1e-12 and np.abs(end[3:5]).max() < 1e-12
     assert np.abs(rate).max() < 1e-12   # it lands at rest
+
+
+def test_swing_target_leaves_at_the_reference_speed_and_lands_at_rest_where_the_foot_still_moves(talos):
+    """The reference's foot moves all through the swing and beyond its landing (a captured foot still
+    moving where its contact phase starts): the target leaves with the reference's velocity, lands at
+    rest at the reference's landing pose, and waits there at rest while a touch-down is delayed."""
+    motion = standing_reference(talos, 3.0)
+    hip = talos.joint_q_index("leg_left_3_joint")
+    motion.q[:, hip] -= 0.3 * motion.t / motion.t[-1]   # the left foot swings forward at a steady pace
+    reference = ReferenceTrajectory(motion, talos, smoothing_hz=None)
+    left, right = talos.contacts
+    lift, land = 1.0, 1.6
+    schedule = ContactSchedule(left.frame, [Window(-np.inf, lift), Window(land, np.inf)])
+    stance = {right.frame_id: ContactSchedule(right.frame, [Window(-np.inf, np.inf)])}
+    trajectory = SwingTrajectory(left.frame_id, schedule, reference, stance)
+    task = SwingTask("swing", trajectory, POSITION, 400.0)
+    t0 = lift + 1e-3
+    task.rows(t0, state_at(talos, reference.configuration(t0), t0))
+    foot = reference.frame_state(left.frame_id, land)[1][:3]
+    assert np.linalg.norm(foot) > 0.05   # the reference's foot still moves at its landing
+    assert np.allclose(trajectory(t0)[1], reference.frame_state(left.frame_id, t0)[1], atol=1e-9)
+    at_land, speed, _ = trajectory(land)
+    assert np.abs(speed).max() < 1e-9
+    assert np.allclose(at_land[:2] - trajectory(t0)[0][:2],
+                       reference.frame_state(left.frame_id, land)[0][:2] - reference.frame_state(left.frame_id, t0)[0][:2],
+                       atol=1e-6)   # the step is the reference's
+    times = np.linspace(t0, land, 200)
+    path = np.array([trajectory(t)[0][:3] for t in times])
+    assert np.all(np.diff(path[:, 0]) >= -1e-12)   # it never goes back
+    schedule.postpone_landing(schedule.windows[1], land + 0.1)   # the touch-down waits: the plan stays
+    task.rows(land + 0.05, state_at(talos, reference.configuration(land + 0.05), land + 0.05))
+    late, late_speed, _ = trajectory(land + 0.05)
+    assert np.allclose(late, at_land, atol=1e-12) and np.abs(late_speed).max() < 1e-12

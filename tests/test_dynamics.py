@@ -280,3 +280,63 @@ def test_a_motion_the_robot_cannot_perform_stops_the_run(talos):
     contact.anchor = pin.SE3(contact.anchor.rotation, contact.anchor.translation + np.array([0.012, 0.0, 0.0]))
     with pytest.raises(DivergenceError, match="left_sole_link has slid 12 mm"):
         Performability(talos, options).check(0.0, SimpleNamespace(tau=np.zeros_like(over)), idyn)
+    contact.anchor = pin.SE3(contact.anchor.rotation, contact.anchor.translation - np.array([0.012, 0.0, 0.012]))
+    with pytest.raises(DivergenceError, match="left_sole_link is in contact 12 mm above the floor"):
+        Performability(talos, options).check(0.0, SimpleNamespace(tau=np.zeros_like(over)), idyn)
+    contact.anchor = pin.SE3(contact.anchor.rotation, contact.anchor.translation + np.array([0.0, 0.0, 0.012]))
+    idyn.waiting["right_sole_link"] = 0.3
+    Performability(talos, options).check(0.5, SimpleNamespace(tau=np.zeros_like(over)), idyn)
+    with pytest.raises(DivergenceError, match="right_sole_link, due to land at 0.300 s, has not reached the floor"):
+        Performability(talos, options).check(0.501, SimpleNamespace(tau=np.zeros_like(over)), idyn)
+
+
+def test_a_sole_lands_only_once_it_reaches_the_floor(talos):
+    """At its scheduled landing a sole still 2 cm up gets no contact: its touch-down waits, and the
+    contact is made (anchored on the floor) at the first step where it is 5 mm from the floor."""
+    from dynamimic.control.inverse_dynamics import TOUCH_HEIGHT, DynamicsOptions, InverseDynamics
+
+    reference = ReferenceTrajectory(standing_reference(talos, 2.0), talos)
+    stack = Stack([ContactSchedule("left_sole_link", [Window(-np.inf, 0.5), Window(1.0, np.inf)]),
+                   ContactSchedule("right_sole_link", [Window(-np.inf, np.inf)])])
+    idyn = InverseDynamics(talos, stack, DynamicsOptions(), 2.0)
+    q = reference.configuration(0.0)
+    sole = talos.frame_id("left_sole_link")
+    for t, height in ((0.0, 0.0), (0.7, 0.02), (1.0, 0.02), (1.001, 0.02), (1.002, 0.6 * TOUCH_HEIGHT)):
+        raised = q.copy()
+        raised[2] += height   # the whole robot up: the left sole's height is what the gate reads
+        idyn.update(t, raised, np.zeros(talos.nv))
+        idyn._update_contacts(t)
+        assert idyn.data.oMf[sole].translation[2] == pytest.approx(height, abs=1e-9)
+        landed = "left_sole_link" in idyn.active
+        assert landed == (t in (0.0, 1.002))
+        if 1.0 <= t < 1.002:
+            assert idyn.waiting == {"left_sole_link": 1.0}
+            assert stack.schedule("left_sole_link").next_landing(t) == pytest.approx(t + 1e-3)
+    assert idyn.waiting == {}
+    assert idyn.active["left_sole_link"].anchor.translation[2] == 0.0
+
+
+def test_torque_limit_rows_are_in_shares_of_each_limit(talos):
+    """The torque level's rows give τ / (margin × limit) for any x: an infeasible level's least-squares
+    compromise then weighs a 3 N·m wrist's excess as much as a 300 N·m knee's, in proportion."""
+    from dynamimic.control.inverse_dynamics import DynamicsOptions, InverseDynamics
+    from dynamimic.control.loop import start_configuration
+
+    reference = ReferenceTrajectory(standing_reference(talos, 1.0), talos)
+    stack = default_stack(talos, reference)
+    options = DynamicsOptions()
+    idyn = InverseDynamics(talos, stack, options, 1.0)
+    rng = np.random.default_rng(3)
+    state = idyn.update(0.0, start_configuration(talos, reference, stack), rng.normal(0.0, 0.3, talos.nv))
+    idyn._update_contacts(0.0)
+    levels, n, _, dyn_A = idyn.levels(state)
+    level = next(lvl for lvl in levels if lvl.name == "torque limits")
+    limits = talos.model.effortLimit[6:]
+    joints = np.flatnonzero(limits > 0)
+    assert level.rows == joints.size
+    for _ in range(3):
+        x = rng.normal(0.0, 5.0, n)
+        tau = dyn_A[6:] @ x + idyn.data.nle[6:]
+        share = level.A @ x - 0.5 * (level.lb + level.ub)
+        assert np.allclose(share, tau[joints] / (options.torque_margin * limits[joints]), rtol=1e-9, atol=1e-12)
+        assert np.allclose(level.ub - level.lb, 2.0)

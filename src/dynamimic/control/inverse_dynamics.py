@@ -61,6 +61,7 @@ class DynamicsOptions:
 PHYSICAL_LEVELS = ("dynamics", "contacts", "contact forces")
 PHYSICAL_TOL = 1e-4   # in the levels' units: N·m, m/s², force units of ~110 N (QP round-off stays below 1e-5)
 READY_MARGIN = 0.01  # m, inside the stance soles (already shrunk by sole_margin) for a lift-off
+TOUCH_HEIGHT = 0.005  # m: a sole lands (its contact is made) only this close to the floor
 
 
 @dataclass
@@ -112,9 +113,10 @@ class InverseDynamics:
         self._zero = np.zeros(nv)
         self._rest: dict[int, Level] = {}
         self._committed: set[tuple[str, float]] = set()   # lift-offs whose load ramp has begun
+        self.waiting: dict[str, float] = {}   # soles whose touch-down waits -> when it was due
         tau_max = self.model.effortLimit[6:]
         self._torque_rows = np.flatnonzero(np.isfinite(tau_max) & (tau_max > 0))
-        self._tau_max = tau_max[self._torque_rows] * options.torque_margin
+        self._tau_scale = 1.0 / (tau_max[self._torque_rows] * options.torque_margin)
 
     # ----- state -----
     def update(self, t: float, q: np.ndarray, v: np.ndarray) -> State:
@@ -129,8 +131,10 @@ class InverseDynamics:
     def _update_contacts(self, t: float) -> None:
         for schedule in self.stack.contacts:
             self._gate_lift_off(t, schedule)
+            self._gate_touch_down(t, schedule)
             on = schedule.active(t)
             if on and schedule.frame not in self.active:
+                self.waiting.pop(schedule.frame, None)
                 surface = self.surfaces[schedule.frame]
                 anchor = _on_the_floor(self.data.oMf[surface.frame_id])
                 friction = self.robot.friction * self.options.friction_margin if self.options.friction else None
@@ -153,6 +157,18 @@ class InverseDynamics:
             self._committed.add((schedule.frame, window.end))
         else:
             schedule.postpone_lift_off(window, t + self.options.transition + self.options.dt, MIN_SWING)
+
+    def _gate_touch_down(self, t: float, schedule) -> None:
+        """A sole due to land is given contact only once it is TOUCH_HEIGHT from the floor; until then
+        its touch-down waits (the swing target waits at its landing pose) and `waiting` holds when it
+        was due. A contact made higher "lands" a sole in the air, and its rows pull it down while the
+        floor's forces already carry it. The wait stops `transition` s before the window's end."""
+        window = schedule.window_at(t)
+        if window is None or schedule.frame in self.active or t + self.options.dt >= window.end - self.options.transition:
+            return
+        if self.data.oMf[self.surfaces[schedule.frame].frame_id].translation[2] > TOUCH_HEIGHT:
+            self.waiting.setdefault(schedule.frame, window.start)
+            schedule.postpone_landing(window, t + self.options.dt)
 
     def _weight_on_the_others(self, frame: str) -> bool:
         data = self.data
@@ -263,7 +279,13 @@ class InverseDynamics:
             levels.append(Level(sel, lower, upper, "joint limits"))
         if opt.torque_limits and self._torque_rows.size:
             rows = 6 + self._torque_rows
-            levels.append(Level(dyn_A[rows], -self._tau_max - b[rows], self._tau_max - b[rows], "torque limits"))
+            # In shares of each limit: where the joint-limit level above leaves the limits no feasible point,
+            # the least-squares compromise then spreads the excess in proportion to the limits. In N·m it
+            # put it on the weakest joints (05_09 at 5.0 s: a 22 N·m shoulder at 3.7 times its limit,
+            # 1.4 times for the worst joint in shares).
+            scale = self._tau_scale
+            levels.append(Level(dyn_A[rows] * scale[:, None], -1.0 - b[rows] * scale, 1.0 - b[rows] * scale,
+                                "torque limits"))
         return levels
 
     # ----- the step -----

@@ -19,17 +19,20 @@ from .inverse_dynamics import PHYSICAL_TOL, DynamicsOptions, InverseDynamics
 from .reference import ReferenceTrajectory
 from .stack import ContactSchedule, Stack, WhileSwinging
 from .steps import feasible_schedules
-from .swing import SwingTask
+from .swing import ORIENTATION, POSITION, SwingTask, SwingTrajectory
 from .tasks import ComTask, PostureTask
 
 POSTURE_PRIORITY = 100.0
 # The COM over the soles first: a swing foot or a COM height out of reach must not drag it off (05_09's
 # arabesque reference foot lies 58 cm behind the stance sole, and a swing ranked above the balance pulled
-# the base down 34 cm to reach it); then its height, which a straight leg bounds; then the swing foot.
+# the base down 34 cm to reach it); then the swing sole's position, then the COM height, which a straight
+# leg bounds: a sole carried along the floor by a straight leg must lower the hip to stay down, and
+# ranked below the height it rose instead (05_02 at 4.9 s: it touched down 8.5 cm above the floor, at
+# 1 m/s). The swing sole's orientation comes below the height (swing.py).
 BALANCE_PRIORITY = 60.0
+SWING_FOOT_PRIORITY = 61.0
 HEIGHT_PRIORITY = 62.0
-SWING_FOOT_PRIORITY = 65.0
-
+SWING_ORIENTATION_PRIORITY = 65.0
 
 MAX_SPEED = 50.0        # rad/s or m/s: beyond, the motion has diverged
 MIN_BASE_HEIGHT = 0.2   # m
@@ -39,6 +42,8 @@ MIN_BASE_HEIGHT = 0.2   # m
 # arm braking before its limit, is what a servo clips), or a sole in contact that slid (05_09: 20 cm).
 TORQUE_EXCESS_SPAN = 0.05   # s over the URDF's effort limit (checked where torque limits are on)
 MAX_SOLE_SLIP = 0.01        # m, in x-y from where its contact began
+MAX_SOLE_LIFT = 0.01        # m: a sole in contact this far above the floor is not on it
+MAX_LANDING_DELAY = 0.2     # s: a swing sole that has not reached the floor this long after its landing
 
 
 class DivergenceError(RuntimeError):
@@ -125,6 +130,7 @@ def default_stack(robot: RobotModel, reference: ReferenceTrajectory, posture_kp:
                   swing_kp: float = 400.0, balance_kp: float = 100.0, feedforward: bool = False,
                   posture_priority: float = POSTURE_PRIORITY, balance_priority: float = BALANCE_PRIORITY,
                   swing_priority: float = SWING_FOOT_PRIORITY, height_priority: float = HEIGHT_PRIORITY,
+                  swing_orientation_priority: float = SWING_ORIENTATION_PRIORITY,
                   groups: dict[str, tuple[float | None, float | None]] | None = None) -> Stack:
     """Posture on every joint group (one level), contacts from the retargeting's phases made feasible
     (contact_schedules); above the posture, in this order: the balance task (the COM's x-y goes where
@@ -146,7 +152,8 @@ def default_stack(robot: RobotModel, reference: ReferenceTrajectory, posture_kp:
         stack.add(BalanceTask("balance:com", robot, reference, schedules, balance_kp), balance_priority)
         stack.add(ComTask("height:com", [0, 0, 1], height_target(reference, z_shift), balance_kp), height_priority)
     for schedule in schedules:
-        add_swing_task(stack, robot, reference, schedule, schedules, swing_kp, swing_priority)
+        add_swing_task(stack, robot, reference, schedule, schedules, swing_kp, swing_priority,
+                       swing_orientation_priority)
     return stack
 
 
@@ -164,16 +171,20 @@ def phase_schedules(robot: RobotModel, reference: ReferenceTrajectory) -> list[C
 
 
 def add_swing_task(stack: Stack, robot: RobotModel, reference: ReferenceTrajectory, schedule: ContactSchedule,
-                   schedules: list[ContactSchedule], kp: float = 400.0, priority: float = SWING_FOOT_PRIORITY) -> None:
-    """Track the sole's reference trajectory (6D) while it swings, stepping relative to the other soles
-    of `schedules` (swing.SwingTask). The task's window follows the stack's schedule during the run
-    (stack.WhileSwinging), since the inverse dynamics may delay a lift-off."""
+                   schedules: list[ContactSchedule], kp: float = 400.0, priority: float = SWING_FOOT_PRIORITY,
+                   orientation_priority: float = SWING_ORIENTATION_PRIORITY) -> None:
+    """Track the sole's reference trajectory while it swings, stepping relative to the other soles of
+    `schedules` and landing at rest (swing.SwingTrajectory): its position at `priority`, its orientation
+    at `orientation_priority`. The tasks' window follows the stack's schedule during the run
+    (stack.WhileSwinging), since the inverse dynamics may delay a lift-off or a touch-down."""
     ws = schedule.windows
     if not ws or len(ws) > 1 or np.isfinite(ws[0].start) or np.isfinite(ws[-1].end):   # it ever swings
         stance = {robot.frame_id(s.frame): s for s in schedules if s.frame != schedule.frame}
-        task = SwingTask(f"swing:{schedule.frame}", robot.frame_id(schedule.frame), schedule, reference, stance, kp)
-        stack.tasks = [e for e in stack.tasks if e.task.name != task.name]
-        stack.add(task, priority, [WhileSwinging(stack, schedule.frame)])
+        trajectory = SwingTrajectory(robot.frame_id(schedule.frame), schedule, reference, stance)
+        name, window = f"swing:{schedule.frame}", [WhileSwinging(stack, schedule.frame)]
+        stack.tasks = [e for e in stack.tasks if not e.task.name.startswith(name)]
+        stack.add(SwingTask(name, trajectory, POSITION, kp), priority, window)
+        stack.add(SwingTask(f"{name}:orientation", trajectory, ORIENTATION, kp), orientation_priority, window)
 
 
 def floor_shift(robot: RobotModel, reference: ReferenceTrajectory, stack: Stack) -> float:
@@ -255,7 +266,9 @@ def run_inverse_dynamics(robot: RobotModel, reference: ReferenceTrajectory, stac
 
 class Performability:
     """Raises a DivergenceError where a joint's torque has stayed beyond its URDF limit for
-    TORQUE_EXCESS_SPAN, or a sole in contact has slid MAX_SOLE_SLIP from where its contact began."""
+    TORQUE_EXCESS_SPAN, a sole in contact has slid MAX_SOLE_SLIP from where its contact began or is
+    MAX_SOLE_LIFT above the floor, or a swing sole has not reached the floor MAX_LANDING_DELAY after its
+    landing."""
 
     def __init__(self, robot: RobotModel, options: DynamicsOptions):
         limits = robot.model.effortLimit[6:]
@@ -273,7 +286,16 @@ class Performability:
                                   f"for {TORQUE_EXCESS_SPAN * 1e3:.0f} ms ({res.tau[j]:.0f} N.m, {ratio[j]:.1f} times "
                                   "it): the stack could not keep the motion performable")
         for frame, contact in idyn.active.items():
-            slip = np.linalg.norm(idyn.data.oMf[contact.surface.frame_id].translation[:2] - contact.anchor.translation[:2])
+            position = idyn.data.oMf[contact.surface.frame_id].translation
+            slip = np.linalg.norm(position[:2] - contact.anchor.translation[:2])
             if slip > MAX_SOLE_SLIP:
                 raise DivergenceError(t, f"at t = {t:.3f} s {frame} has slid {slip * 1e3:.0f} mm on the floor while "
                                       "in contact: the stack could not keep the motion performable")
+            lift = position[2] - contact.anchor.translation[2]
+            if lift > MAX_SOLE_LIFT:
+                raise DivergenceError(t, f"at t = {t:.3f} s {frame} is in contact {lift * 1e3:.0f} mm above the "
+                                      "floor: the stack could not keep the motion performable")
+        for frame, due in idyn.waiting.items():
+            if t - due > MAX_LANDING_DELAY:
+                raise DivergenceError(t, f"at t = {t:.3f} s {frame}, due to land at {due:.3f} s, has not reached the "
+                                      "floor: the stack could not keep the motion performable")

@@ -28,7 +28,7 @@ ALWAYS = (Window(-np.inf, np.inf),)
 @dataclass(frozen=True)
 class WhileSwinging:
     """A task window that is open while a sole swings, as the stack's schedule says at each instant
-    (the inverse dynamics can delay a lift-off or keep a sole down during the run)."""
+    (the inverse dynamics can delay a lift-off or a touch-down, or keep a sole down during the run)."""
 
     stack: "Stack"
     frame: str
@@ -74,6 +74,14 @@ class ContactSchedule:
             self.windows[k:k + 2] = [Window(window.start, following.end)]
         else:
             self.windows[k] = Window(window.start, end)
+
+    def next_landing(self, t: float) -> float:
+        """When the sole next lands after t (inf if never)."""
+        return next((w.start for w in self.windows if w.start > t), np.inf)
+
+    def postpone_landing(self, window: Window, start: float) -> None:
+        """Move the start of `window` (a touch-down) to `start`, before its end."""
+        self.windows[self.windows.index(window)] = Window(start, window.end)
 
     def window_at(self, t: float) -> Window | None:
         """The contact window that contains t, if any."""

@@ -1,15 +1,27 @@
-"""The swing-foot task: a sole whose contact is off follows the reference's foot, from where it lifted
-to where the reference puts it next to the stance sole.
+"""The swing-foot tasks: a sole whose contact is off follows the reference's foot, from where it lifted
+to where the reference puts it next to the stance sole, and lands there at rest.
 
 The reference's feet are the human's, in the reference's world. The robot's stance sole stands where
 the robot put it, which drifts away from the human's as the clip goes on (a dancer's soles pivot and
 slide while "in contact"; the robot's do not). Tracking the reference foot in the world then asks for
 the human's steps from where the human stood, and for a jump at lift-off wherever the robot's foot is
-not where the human's is (kp = 400 on that gap). So the target is x_ref(t) + o(t), the offset o going
+not where the human's is (kp = 400 on that gap). So the target is x_ref(φ(t)) + o(t), the offset o going
 (minimum jerk, over the swing) from where the robot's foot is at lift-off, o_0 = x_robot − x_ref, to
 the landing offset: the stance sole's own offset in x-y (the step relative to the stance sole is the
 human's), and z, roll, pitch that put the sole flat on the floor at touch-down. The yaw offset stays
 o_0's.
+
+φ warps the swing's time so that the target lands at rest. A captured foot is still moving where its
+contact phase begins (after the 8 Hz smoothing, 0.5-0.9 m/s at 05_02's, 05_09's and the walk's
+landings), and a rigid contact made at that speed is a slide: the contact rows brake the sole over
+~0.1 s, 1-2 cm from where it touched. φ(t) = t0 + T w(u), u = (t − t0)/T over the swing [t0, t0 + T],
+w(u) = u + u² − u³: w(0) = 0, w(1) = 1, w'(0) = 1 (the lift-off keeps the reference's speed),
+w'(1) = 0 (the target arrives at rest), w' ≥ 0 between (the target never goes back).
+
+Two tasks track the target, the position (loop.SWING_FOOT_PRIORITY, above the COM height) and the
+orientation (SWING_ORIENTATION_PRIORITY, below it): the human's foot turns further than Talos' hip
+yaw and ankle allow (05_02 at 4.7 s: both hip yaws at their limits, the yaw row asked 115 rad/s²), and
+in one level the least-squares compromise gave up the sole's height for that turn.
 """
 
 from __future__ import annotations
@@ -21,25 +33,33 @@ from .reference import ReferenceTrajectory
 from .stack import ContactSchedule
 from .tasks import OperationalTask, State, min_jerk
 
+POSITION, ORIENTATION = (1, 1, 1, 0, 0, 0), (0, 0, 0, 1, 1, 1)
 
-class SwingTask(OperationalTask):
-    def __init__(self, name: str, frame_id: int, schedule: ContactSchedule, reference: ReferenceTrajectory,
-                 stance: dict[int, ContactSchedule], kp: float):
-        super().__init__(name, frame_id, [1] * 6, self._target, kp)
-        self.schedule, self.reference, self.stance = schedule, reference, stance
-        self._swing: tuple | None = None   # (lift-off t, landing t, o_0, landing offset)
 
-    def rows(self, t: float, state: State):
-        if self._swing is None or not (self._swing[0] <= t <= self._swing[1]):
-            self._swing = self._plan(t, state)
-        return super().rows(t, state)
+class SwingTrajectory:
+    """The target of one sole's swings (see the module's doc), planned at each lift-off from the robot's
+    state there."""
+
+    def __init__(self, frame_id: int, schedule: ContactSchedule, reference: ReferenceTrajectory,
+                 stance: dict[int, ContactSchedule]):
+        self.frame_id, self.schedule, self.reference, self.stance = frame_id, schedule, reference, stance
+        self._swing: tuple | None = None   # (start t, planned landing t, o_0, landing offset)
+        self._lift_off = np.nan            # the schedule's lift-off that began the planned swing
+
+    def update(self, t: float, state: State) -> None:
+        """Plan the swing at its first instant. A swing is known by its lift-off, not by its planned span:
+        a touch-down that the inverse dynamics delays keeps the plan (the target waits at its landing
+        pose, at rest)."""
+        lift_off = max((w.end for w in self.schedule.windows if w.end < t), default=-np.inf)
+        if self._swing is None or lift_off != self._lift_off:
+            self._swing, self._lift_off = self._plan(t, state), lift_off
 
     def _plan(self, t: float, state: State) -> tuple:
         data = state.data
         x_ref = self.reference.frame_state(self.frame_id, t)[0]
         robot = _pose(data.oMf[self.frame_id], x_ref)
         start = robot - x_ref
-        landing = next((w.start for w in self.schedule.windows if w.start > t), np.inf)
+        landing = self.schedule.next_landing(t)
         if not np.isfinite(landing):
             return t, np.inf, start, start
         end = start.copy()
@@ -52,15 +72,30 @@ class SwingTask(OperationalTask):
             end[:2] = data.oMf[f].translation[:2] - s_ref[:2]
         return t, landing, start, end
 
-    def _target(self, t: float):
-        x, xd, xdd = self.reference.frame_state(self.frame_id, t)
+    def __call__(self, t: float):
         t0, t1, start, end = self._swing
-        if np.isfinite(t1) and t1 > t0:  # from start (t0) to end (t1), at rest at both ends
-            s, rate, curve = min_jerk(min((t - t0) / (t1 - t0), 1.0), t1 - t0)
-            o, od, odd = start + s * (end - start), rate * (end - start), curve * (end - start)
-        else:
-            o, od, odd = start, np.zeros(6), np.zeros(6)
-        return x + o, xd + od, xdd + odd
+        if not (np.isfinite(t1) and t1 > t0):   # the sole never lands again: the reference as it is
+            x, xd, xdd = self.reference.frame_state(self.frame_id, t)
+            return x + start, xd, xdd
+        span = t1 - t0
+        u = min(max((t - t0) / span, 0.0), 1.0)
+        warp, rate, curve = u + u * u - u ** 3, 1.0 + 2.0 * u - 3.0 * u * u, (2.0 - 6.0 * u) / span
+        x, xd, xdd = self.reference.frame_state(self.frame_id, t0 + span * warp)
+        x, xd, xdd = x, xd * rate, xdd * rate * rate + xd * curve
+        s, s_rate, s_curve = min_jerk(u, span)   # the offset from start (t0) to end (t1), at rest at both ends
+        return x + start + s * (end - start), xd + s_rate * (end - start), xdd + s_curve * (end - start)
+
+
+class SwingTask(OperationalTask):
+    """Some axes (`POSITION` or `ORIENTATION`) of a sole tracking its swing trajectory."""
+
+    def __init__(self, name: str, trajectory: SwingTrajectory, axes, kp: float):
+        super().__init__(name, trajectory.frame_id, axes, trajectory, kp)
+        self.trajectory = trajectory
+
+    def rows(self, t: float, state: State):
+        self.trajectory.update(t, state)
+        return super().rows(t, state)
 
 
 def _pose(M: pin.SE3, near: np.ndarray) -> np.ndarray:

@@ -9,7 +9,7 @@ dynamics:
 stack:                       # smaller priority numbers are solved first
   posture: {priority: 100, kp: 100}
   balance: {priority: 60, height_priority: 62, kp: 100}
-  swing_feet: {priority: 65, kp: 400}
+  swing_feet: {priority: 61, orientation_priority: 65, kp: 400}
 edits:
   - task: operational
     name: knee bounce (right)

@@ -63,7 +63,8 @@ def base_stack(spec, robot, reference: ReferenceTrajectory) -> Stack:
                          posture_priority=s.posture.priority,
                          balance_priority=s.balance.priority if s.balance else 0.0,
                          height_priority=s.balance.height_priority if s.balance else 0.0,
-                         swing_priority=s.swing_feet.priority, groups=groups)
+                         swing_priority=s.swing_feet.priority,
+                         swing_orientation_priority=s.swing_feet.orientation_priority, groups=groups)
 
 
 def prepare(loaded: LoadedScenario):

@@ -59,7 +59,8 @@ class BalanceSpec(_Strict):
 
 
 class SwingSpec(_Strict):
-    priority: float = 65.0
+    priority: float = 61.0              # a swinging sole's position
+    orientation_priority: float = 65.0  # its orientation
     kp: PositiveFloat = 400.0
 
 
