@@ -131,5 +131,6 @@ def test_swing_target_leaves_at_the_reference_speed_and_lands_at_rest_where_the_
     assert np.all(np.diff(path[:, 0]) >= -1e-12)   # it never goes back
     schedule.postpone_landing(schedule.windows[1], land + 0.1)   # the touch-down waits: the plan stays
     task.rows(land + 0.05, state_at(talos, reference.configuration(land + 0.05), land + 0.05))
-    late, late_speed, _ = trajectory(land + 0.05)
-    assert np.allclose(late, at_land, atol=1e-12) and np.abs(late_speed).max() < 1e-12
+    late, late_speed, late_acceleration = trajectory(land + 0.05)
+    assert np.allclose(late, at_land, atol=1e-12)
+    assert np.abs(late_speed).max() < 1e-12 and np.abs(late_acceleration).max() < 1e-12

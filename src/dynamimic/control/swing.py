@@ -79,9 +79,12 @@ class SwingTrajectory:
             return x + start, xd, xdd
         span = t1 - t0
         u = min(max((t - t0) / span, 0.0), 1.0)
-        warp, rate, curve = u + u * u - u ** 3, 1.0 + 2.0 * u - 3.0 * u * u, (2.0 - 6.0 * u) / span
+        if u < 1.0:
+            warp, rate, curve = u + u * u - u ** 3, 1.0 + 2.0 * u - 3.0 * u * u, (2.0 - 6.0 * u) / span
+        else:   # landed, or a touch-down that waits: the landing pose, at rest
+            warp, rate, curve = 1.0, 0.0, 0.0
         x, xd, xdd = self.reference.frame_state(self.frame_id, t0 + span * warp)
-        x, xd, xdd = x, xd * rate, xdd * rate * rate + xd * curve
+        xd, xdd = xd * rate, xdd * rate * rate + xd * curve
         s, s_rate, s_curve = min_jerk(u, span)   # the offset from start (t0) to end (t1), at rest at both ends
         return x + start + s * (end - start), xd + s_rate * (end - start), xdd + s_curve * (end - start)
 
