@@ -134,8 +134,9 @@ def default_stack(robot: RobotModel, reference: ReferenceTrajectory, posture_kp:
                   groups: dict[str, tuple[float | None, float | None]] | None = None) -> Stack:
     """Posture on every joint group (one level), contacts from the retargeting's phases made feasible
     (contact_schedules); above the posture, in this order: the balance task (the COM's x-y goes where
-    the human's weight is, over the robot's soles), the COM height (the reference's), and for each sole
-    while it swings an operational task tracking its reference x_o(t). `balance_kp = 0` leaves the
+    the human's weight is, over the robot's soles), for each sole while it swings the position of its
+    swing trajectory (swing.py), the COM height (the reference's), the swinging soles' orientation.
+    `balance_kp = 0` leaves the
     balance and height out (the paper's stack). `groups` overrides (priority, kp) of some groups'
     posture (None: keep)."""
     schedules = contact_schedules(robot, reference)
