@@ -45,6 +45,7 @@ class SwingTrajectory:
         self.frame_id, self.schedule, self.reference, self.stance = frame_id, schedule, reference, stance
         self._swing: tuple | None = None   # (start t, planned landing t, o_0, landing offset)
         self._lift_off = np.nan            # the schedule's lift-off that began the planned swing
+        self._last: tuple | None = None    # (t, target): the position and orientation tasks ask for the same t
 
     def update(self, t: float, state: State) -> None:
         """Plan the swing at its first instant. A swing is known by its lift-off, not by its planned span:
@@ -52,7 +53,7 @@ class SwingTrajectory:
         pose, at rest)."""
         lift_off = max((w.end for w in self.schedule.windows if w.end < t), default=-np.inf)
         if self._swing is None or lift_off != self._lift_off:
-            self._swing, self._lift_off = self._plan(t, state), lift_off
+            self._swing, self._lift_off, self._last = self._plan(t, state), lift_off, None
 
     def _plan(self, t: float, state: State) -> tuple:
         data = state.data
@@ -73,6 +74,11 @@ class SwingTrajectory:
         return t, landing, start, end
 
     def __call__(self, t: float):
+        if self._last is None or self._last[0] != t:
+            self._last = (t, self._target(t))
+        return self._last[1]
+
+    def _target(self, t: float):
         t0, t1, start, end = self._swing
         if not (np.isfinite(t1) and t1 > t0):   # the sole never lands again: the reference as it is
             x, xd, xdd = self.reference.frame_state(self.frame_id, t)
