@@ -112,6 +112,8 @@ class InverseDynamics:
         nv = self.model.nv
         self._zero = np.zeros(nv)
         self._rest: dict[int, Level] = {}
+        self._bounds: dict[tuple, Level] = {}    # active contacts -> their force bounds (_force_bounds)
+        self._joint_rows: dict[int, np.ndarray] = {}   # n -> the rows selecting q̈ of the actuated joints
         self._committed: set[tuple[str, float]] = set()   # lift-offs whose load ramp has begun
         self.waiting: dict[str, float] = {}   # soles whose touch-down waits -> when it was due
         tau_max = self.model.effortLimit[6:]
@@ -203,42 +205,50 @@ class InverseDynamics:
     def _contact_levels(self, state: State, contacts: list[SoleContact], n: int):
         """[contacts, contact forces] and, while a load ramps, [weight transfer]; and Σ Jᵀ G B."""
         model, data, opt, nv = self.model, self.data, self.options, self.model.nv
-        JcT_G = np.zeros((nv, n - nv))
         if not contacts:
-            return [], JcT_G
+            return [], np.zeros((nv, 0))
+        JcT_G = np.empty((nv, n - nv))
         accel = np.zeros((6 * len(contacts), n))
-        rhs, bounded_cols, lo, hi, caps, cap_hi = [], [], [], [], [], []
+        rhs = np.empty(6 * len(contacts))
+        shares = [self.stack.schedule(c.surface.frame).load_share(state.t, opt.transition, self.t_end) for c in contacts]
+        caps, cap_hi = [], []
         col = nv
-        for i, c in enumerate(contacts):
+        for i, (c, share) in enumerate(zip(contacts, shares)):
             Jc = c.jacobian(model, data)
             accel[6 * i:6 * i + 6, :nv] = Jc
-            rhs.append(c.acceleration_rhs(model, data, state.v, Jc))
+            rhs[6 * i:6 * i + 6] = c.acceleration_rhs(model, data, state.v, Jc)
             JcT_G[:, col - nv:col - nv + c.n_forces] = Jc.T @ c.generator(data) * self.force_unit
-            share = self.stack.schedule(c.surface.frame).load_share(state.t, opt.transition, self.t_end)
-            if share > 0.0:
-                cols = np.flatnonzero(np.isfinite(c.lower))
-                lo.append(c.lower[cols])
-                hi.append(np.full(cols.size, np.inf))
-            else:  # no load yet (or any more): its force variables are zero
-                cols = np.arange(c.n_forces)
-                lo.append(np.zeros(c.n_forces))
-                hi.append(np.zeros(c.n_forces))
-            bounded_cols.append(col + cols)
             if 0.0 < share < 1.0:  # per vertex f_z <= share · weight / np
                 rows = np.zeros((len(c.vertices), n))
                 rows[:, col:col + c.n_forces] = c.normal_rows
                 caps.append(rows)
                 cap_hi.append(np.full(len(c.vertices), share * self.weight / len(c.vertices) / self.force_unit))
             col += c.n_forces
-        idx = np.concatenate(bounded_cols)
-        bounds = np.zeros((idx.size, n))
-        bounds[np.arange(idx.size), idx] = 1.0
-        levels = [Level.equality(accel, np.concatenate(rhs), "contacts"),
-                  Level(bounds, np.concatenate(lo), np.concatenate(hi), "contact forces", feasible=True)]
+        levels = [Level.equality(accel, rhs, "contacts"), self._force_bounds(contacts, shares, n)]
         if caps:
             cap_hi = np.concatenate(cap_hi)
             levels.append(Level(np.vstack(caps), np.full(cap_hi.size, -np.inf), cap_hi, "weight transfer"))
         return levels, JcT_G
+
+    def _force_bounds(self, contacts: list[SoleContact], shares: list[float], n: int) -> Level:
+        """The bounds of the force variables: ρ ≥ 0 (f_z ≥ 0 without friction) for a contact that may carry
+        load, zero for one whose load has not ramped in yet (or has ramped out). Constant for a set of
+        contacts and which of them carry load, so kept."""
+        key = tuple((c.surface.frame, share > 0.0) for c, share in zip(contacts, shares))
+        if key not in self._bounds:
+            bounded_cols, lo, hi = [], [], []
+            col = self.model.nv
+            for c, share in zip(contacts, shares):
+                cols = np.flatnonzero(np.isfinite(c.lower)) if share > 0.0 else np.arange(c.n_forces)
+                lo.append(c.lower[cols] if share > 0.0 else np.zeros(c.n_forces))
+                hi.append(np.full(cols.size, np.inf) if share > 0.0 else np.zeros(c.n_forces))
+                bounded_cols.append(col + cols)
+                col += c.n_forces
+            idx = np.concatenate(bounded_cols)
+            bounds = np.zeros((idx.size, n))
+            bounds[np.arange(idx.size), idx] = 1.0
+            self._bounds[key] = Level(bounds, np.concatenate(lo), np.concatenate(hi), "contact forces", feasible=True)
+        return self._bounds[key]
 
     def _task_levels(self, state: State, n: int) -> list[Level]:
         nv = self.model.nv
@@ -274,9 +284,10 @@ class InverseDynamics:
             upper = np.minimum(pos_hi, (model.velocityLimit[6:] - v) / dt)
             clash = lower > upper
             lower[clash], upper[clash] = pos_lo[clash], pos_hi[clash]
-            sel = np.zeros((nv - 6, n))
-            sel[np.arange(nv - 6), np.arange(6, nv)] = 1.0
-            levels.append(Level(sel, lower, upper, "joint limits"))
+            if n not in self._joint_rows:
+                self._joint_rows[n] = np.zeros((nv - 6, n))
+                self._joint_rows[n][np.arange(nv - 6), np.arange(6, nv)] = 1.0
+            levels.append(Level(self._joint_rows[n], lower, upper, "joint limits"))
         if opt.torque_limits and self._torque_rows.size:
             rows = 6 + self._torque_rows
             # In shares of each limit: where the joint-limit level above leaves the limits no feasible point,

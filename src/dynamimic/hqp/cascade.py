@@ -44,6 +44,7 @@ class _Subspace:
     def __init__(self, n: int):
         self.x0 = np.zeros(n)
         self.Z = np.eye(n)
+        self.identity = True  # Z is still I: products with it are skipped (they cost a 90×90 GEMM each)
         self.Ain = np.zeros((0, n))
         self.lo = np.zeros(0)
         self.hi = np.zeros(0)
@@ -56,13 +57,18 @@ class _Subspace:
         """Keep A x at its current value: restrict Z to the nullspace of A Z."""
         if A.shape[0] == 0 or self.free == 0:
             return
-        Q, rank, _, _ = _row_space(A @ self.Z)
+        Q, rank, _, _ = _row_space(self.on_free(A))
         self.restrict(Q[:, rank:])
+
+    def on_free(self, A: np.ndarray) -> np.ndarray:
+        """A Z: the rows as functions of z."""
+        return A if self.identity else A @ self.Z
 
     def restrict(self, basis: np.ndarray) -> None:
         """Z <- Z basis; held rows that no longer depend on z are constant from now on and dropped (a
         row 0·z within bounds that hold only to round-off would make every later QP infeasible)."""
-        self.Z = self.Z @ basis
+        self.Z = np.ascontiguousarray(basis) if self.identity else self.Z @ basis
+        self.identity = False
         if self.Ain.shape[0]:
             live = np.linalg.norm(self.Ain @ self.Z, axis=1) > _RANK_TOL * np.maximum(1.0, np.linalg.norm(self.Ain, axis=1))
             if not live.all():
@@ -88,7 +94,7 @@ class _Subspace:
     def held_rows(self):
         """The held rows on z, bounds relative to x0 (clipped to ±1e30 for daqp): lo <= (Ain Z) z <= hi."""
         Ah0 = self.Ain @ self.x0
-        return self.Ain @ self.Z, np.maximum(self.lo - Ah0, -_BIG), np.minimum(self.hi - Ah0, _BIG)
+        return self.on_free(self.Ain), np.maximum(self.lo - Ah0, -_BIG), np.minimum(self.hi - Ah0, _BIG)
 
     def held_satisfied(self, x: np.ndarray) -> bool:
         if self.Ain.shape[0] == 0:
@@ -149,28 +155,26 @@ def _least_squares(C: np.ndarray, d: np.ndarray, damping: float = 0.0):
     return Q[:, :rank] @ y, Q[:, rank:]
 
 
-def _level_qp(space: _Subspace, level: Level, proxqp: bool = True):
+def _level_qp(space: _Subspace, level: Level, proxqp: bool = True, C: np.ndarray | None = None):
     """QP in (z, w) for one level: min ½‖w‖² + ½ε‖z‖² s.t. lb <= A x − w <= ub, held rows (daqp, then
-    ProxQP where `proxqp`).
+    ProxQP where `proxqp`); C: the level's rows on z where the caller has them.
 
     One row per level row with w free in sign: at the optimum w is the signed distance of A x to
     [lb, ub], so ‖w‖ is the level's violation norm (eq. 12-14) and an equality row is simply lb == ub.
     """
     r, m = space.free, level.rows
-    C = level.A @ space.Z
+    C = space.on_free(level.A) if C is None else C
     Ax0 = level.A @ space.x0
-    H = np.diag(np.concatenate([np.full(r, _EPS_Z), np.ones(m)]))
-    rows = [np.hstack([C, -np.eye(m)])]
-    lower = [np.maximum(level.lb - Ax0, -_BIG)]
-    upper = [np.minimum(level.ub - Ax0, _BIG)]
-    if space.Ain.shape[0]:
-        Ch, lo_h, hi_h = space.held_rows()
-        rows.append(np.hstack([Ch, np.zeros((Ch.shape[0], m))]))
-        lower.append(lo_h)
-        upper.append(hi_h)
-    lo, hi = np.concatenate(lower), np.concatenate(upper)
+    Ch, lo_h, hi_h = space.held_rows()
+    # [C −I; Ch 0] (z, w) within [lo, hi], filled in place (stacking the blocks cost as much as daqp)
+    Aqp = np.zeros((m + Ch.shape[0], r + m))
+    Aqp[:m, :r] = C
+    Aqp[np.arange(m), r + np.arange(m)] = -1.0
+    Aqp[m:, :r] = Ch
+    lo = np.concatenate([np.maximum(level.lb - Ax0, -_BIG), lo_h])
+    hi = np.concatenate([np.minimum(level.ub - Ax0, _BIG), hi_h])
     sense = np.where(lo == hi, 5, 0).astype(np.intc)
-    Aqp = np.vstack(rows)
+    H = np.eye(r + m)
     for eps in _EPS_LADDER:  # daqp can report a degenerate problem infeasible when ε is tiny
         H[np.arange(r), np.arange(r)] = max(eps, level.damping ** 2)
         y, _, exitflag, _ = daqp.solve(H, np.zeros(r + m), Aqp, hi, lo, sense, primal_tol=1e-10)
@@ -195,7 +199,7 @@ def _level_qp(space: _Subspace, level: Level, proxqp: bool = True):
 def _constrained_point(space: _Subspace, level: Level):
     """min ½‖z‖² s.t. the level's rows and the held ones, as constraints (for a level known to be
     feasible, Level.feasible); None where daqp finds no such point to 1e-9 (relative)."""
-    C = level.A @ space.Z
+    C = space.on_free(level.A)
     Ax0 = level.A @ space.x0
     rows, lower, upper = [C], [np.maximum(level.lb - Ax0, -_BIG)], [np.minimum(level.ub - Ax0, _BIG)]
     if space.Ain.shape[0]:
@@ -242,15 +246,17 @@ def solve(levels: list[Level], n: int | None = None, proxqp: bool = True) -> Sol
         if level.rows == 0 or space.free == 0 or k <= merged_until:
             continue
         eq = level.is_equality
+        # the level's rows on z and their nullspace, where the least-squares step below computed them
+        C = nullspace = None
         if eq.all():
-            C = level.A @ space.Z
+            C = space.on_free(level.A)
             if np.abs(C).max() <= _RANK_TOL * max(1.0, np.abs(level.A).max()):
                 continue  # the rows no longer depend on the free variables: their value is settled
-            group = _equality_run(levels, k)
             # Only the leading run of equality levels is tried jointly (in the inverse dynamics:
             # dynamics + contacts, always compatible); task levels below usually conflict, and a failed
             # attempt costs one QR for nothing.
-            if try_merge and len(group) > 1 and sum(lvl.rows for lvl in group) <= space.free:
+            group = _equality_run(levels, k) if try_merge else []
+            if len(group) > 1 and sum(lvl.rows for lvl in group) <= space.free:
                 if _solve_jointly(space, group):
                     merged_until = k + len(group) - 1
                     try_merge = False
@@ -270,7 +276,7 @@ def solve(levels: list[Level], n: int | None = None, proxqp: bool = True) -> Sol
         # below); the slack QP where that fails, and for every other level.
         z = _constrained_point(space, level) if level.feasible else None
         if z is None:
-            z, exitflag = _level_qp(space, level, proxqp)
+            z, exitflag = _level_qp(space, level, proxqp, C)
             fallbacks += exitflag == _FALLBACK
         qp_solves += 1
         if z is None:
@@ -282,6 +288,9 @@ def solve(levels: list[Level], n: int | None = None, proxqp: bool = True) -> Sol
             continue
         space.x0 = space.x0 + space.Z @ z
         space.include_x0()
+        if nullspace is not None:  # an equality level: all its rows are fixed, on the Z its QR was taken on
+            space.restrict(nullspace)
+            continue
         fixed = level.rows_to_fix(space.x0)
         keep = ~fixed
         space.hold_inequalities(level.A[keep], level.lb[keep], level.ub[keep])
@@ -308,7 +317,7 @@ def _solve_jointly(space: _Subspace, group: list[Level]) -> bool:
     the joint solution set is the cascade's); False, with nothing changed, when they conflict."""
     A = np.vstack([lvl.A for lvl in group])
     b = np.concatenate([lvl.lb for lvl in group])
-    z, nullspace = _least_squares(A @ space.Z, b - A @ space.x0)
+    z, nullspace = _least_squares(space.on_free(A), b - A @ space.x0)
     x_try = space.x0 + space.Z @ z
     for lvl in group:
         if np.linalg.norm(lvl.A @ x_try - lvl.lb) > 1e-9 * (1.0 + np.linalg.norm(lvl.lb)):

@@ -63,7 +63,7 @@ class Level:
                 raise HqpInputError(f"{self._label}: lb or ub contains NaN")
             bad = int(np.flatnonzero(self.lb > self.ub)[0])
             raise HqpInputError(f"{self._label}: lb > ub in row {bad} ({self.lb[bad]} > {self.ub[bad]})")
-        if (self.lb == np.inf).any() or (self.ub == -np.inf).any():
+        if m and (self.lb.max() == np.inf or self.ub.min() == -np.inf):
             raise HqpInputError(f"{self._label}: a row bounded by lb = +inf or ub = -inf can never hold")
 
     @property
