@@ -103,7 +103,7 @@ class BalanceTask(ComTask):
             c, cd, cdd = com
             lam = (c[:2] - centres[0]) @ axis / scale
             rate, curve = (cd[:2] @ axis / scale, cdd[:2] @ axis / scale) if 0.0 < lam < 1.0 else (0.0, 0.0)
-            point = [centres[0] + float(np.clip(lam, 0.0, 1.0)) * axis, rate * axis, curve * axis]
+            point = [centres[0] + min(max(float(lam), 0.0), 1.0) * axis, rate * axis, curve * axis]
             # plus the reference COM's offset across the segment, up to ACROSS_LIMIT
             normal = np.array([-axis[1], axis[0]]) / np.sqrt(scale)
             across = (c[:2] - centres[0]) @ normal

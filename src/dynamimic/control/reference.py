@@ -39,7 +39,7 @@ class ReferenceTrajectory:
         self._joints = Spline(self.t, reference.q[:, 7:])
         self._frames: dict[int, Spline] = {}
         self._com: Spline | None = None
-        self._last: tuple[float, tuple] | None = None  # every posture group asks for the same t
+        self._memos: dict = {}   # see _memo
         # The loop starts at rest, a capture rarely does: over the first `start_blend` seconds every
         # target goes from its value in the start configuration to the reference,
         # x_b = x_start + s(t) (x(t) − x_start) with a minimum-jerk s, so targets start at rest where the
@@ -56,14 +56,27 @@ class ReferenceTrajectory:
         self._start_q = np.array(q, dtype=float)
         self._start_q[2] -= q[2] - self.configuration(0.0)[2]
         self._start_values = {}
-        self._last = None
+        self._memos = {}
 
-    def _origin(self, key, at_zero: np.ndarray, of_start) -> np.ndarray:
-        if self._start_q is None:
-            return at_zero
+    def _origin(self, key, at_zero, of_start) -> np.ndarray:
+        """The start blend's origin of one target: of_start(start configuration), or at_zero() (the
+        target's value at t = 0) before start_from; computed once."""
         if key not in self._start_values:
-            self._start_values[key] = of_start(self._start_q)
+            self._start_values[key] = at_zero() if self._start_q is None else of_start(self._start_q)
         return self._start_values[key]
+
+    def _memo(self, key, t: float, compute):
+        """One evaluation per target and t: several tasks of a step ask for the same (every posture group
+        for the joints, the balance and the height for the COM, a sole's position and orientation for
+        its frame). Read-only, being shared; the last few dozen kept."""
+        if (key, t) not in self._memos:
+            if len(self._memos) >= 32:
+                self._memos.clear()
+            value = compute()
+            for a in value:
+                a.setflags(write=False)
+            self._memos[key, t] = value
+        return self._memos[key, t]
 
     def _clip(self, t: float) -> float:
         return min(max(t, 0.0), self.duration)
@@ -71,10 +84,8 @@ class ReferenceTrajectory:
     def joints(self, t: float):
         """(q*, q̇*, q̈*) of the actuated joints at time t (held constant outside the clip)."""
         t = self._clip(t)
-        if self._last is None or self._last[0] != t:
-            x0 = self._origin("joints", self._joints.value(0.0), lambda q: q[7:])
-            self._last = (t, self.blend(t, x0, self._joints.state(t)))
-        return self._last[1]
+        return self._memo("joints", t, lambda: self.blend(t, self._origin("joints", lambda: self._joints.value(0.0),
+                                                                          lambda q: q[7:]), self._joints.state(t)))
 
     def blend(self, t: float, x0, state):
         """(x, ẋ, ẍ) of a target blended from its start value x0 to `state` over the start blend."""
@@ -98,22 +109,23 @@ class ReferenceTrajectory:
         if self._com is None:
             self._com = Spline(self.t, _com_positions(self.robot, self.reference.q))
         t = self._clip(t)
-        x0 = self._origin("com", self._com.value(0.0), lambda q: _com_positions(self.robot, q[None])[0])
-        return self.blend(t, x0, self._com.state(t))
+        return self._memo("com", t, lambda: self.blend(t, self._origin("com", lambda: self._com.value(0.0),
+                                                                       lambda q: _com_positions(self.robot, q[None])[0]),
+                                                       self._com.state(t)))
 
     def frame_state(self, frame_id: int, t: float):
         """(x_o, ẋ_o, ẍ_o) at t, 6-vectors (position, roll-pitch-yaw)."""
         s = self.frame(frame_id)
         t = self._clip(t)
-        at_zero = s.value(0.0)
 
         def pose_at_start(q):   # its roll-pitch-yaw unwrapped next to the spline's
+            at_zero = s.value(0.0)
             pose = _frame_poses(self.robot, q[None], frame_id)[0]
             pose[3:] = at_zero[3:] + (pose[3:] - at_zero[3:] + np.pi) % (2 * np.pi) - np.pi
             return pose
 
-        x0 = self._origin(("frame", frame_id), at_zero, pose_at_start)
-        return self.blend(t, x0, s.state(t))
+        return self._memo(("frame", frame_id), t, lambda: self.blend(
+            t, self._origin(("frame", frame_id), lambda: s.value(0.0), pose_at_start), s.state(t)))
 
 
 def min_jerk_blend(t: float, duration: float, x0, state):

@@ -48,6 +48,8 @@ class _Subspace:
         self.Ain = np.zeros((0, n))
         self.lo = np.zeros(0)
         self.hi = np.zeros(0)
+        self._row_norms = np.zeros(0)   # of Ain's rows
+        self._AinZ: np.ndarray | None = None   # Ain Z, kept until Ain or Z changes
 
     @property
     def free(self) -> int:
@@ -69,19 +71,27 @@ class _Subspace:
         row 0·z within bounds that hold only to round-off would make every later QP infeasible)."""
         self.Z = np.ascontiguousarray(basis) if self.identity else self.Z @ basis
         self.identity = False
+        self._AinZ = None
         if self.Ain.shape[0]:
-            live = np.linalg.norm(self.Ain @ self.Z, axis=1) > _RANK_TOL * np.maximum(1.0, np.linalg.norm(self.Ain, axis=1))
+            AinZ = self.Ain @ self.Z
+            live = np.linalg.norm(AinZ, axis=1) > _RANK_TOL * np.maximum(1.0, self._row_norms)
             if not live.all():
-                self.Ain, self.lo, self.hi = self.Ain[live], self.lo[live], self.hi[live]
+                self.Ain, self.lo, self.hi, self._row_norms = self.Ain[live], self.lo[live], self.hi[live], self._row_norms[live]
+                AinZ = AinZ[live]
+            self._AinZ = AinZ
 
     def hold_inequalities(self, A, lo, hi) -> None:
         """Hold rows that x0 satisfies; the bounds widen by a round-off tolerance and, where the QP
         left x0 a hair outside, up to x0, so that z = 0 stays feasible for every later level."""
         Ax = A @ self.x0
         tol = FEASIBILITY_TOL * (1.0 + np.abs(Ax))
+        if A.shape[0] == 0:
+            return
         self.Ain = np.vstack([self.Ain, A])
         self.lo = np.concatenate([self.lo, np.minimum(lo - tol, Ax)])
         self.hi = np.concatenate([self.hi, np.maximum(hi + tol, Ax)])
+        self._row_norms = np.concatenate([self._row_norms, np.linalg.norm(A, axis=1)])
+        self._AinZ = None
 
     def include_x0(self) -> None:
         """Widen the held rows to contain x0 after a QP moved it: the QP holds them only to its
@@ -93,8 +103,10 @@ class _Subspace:
 
     def held_rows(self):
         """The held rows on z, bounds relative to x0 (clipped to ±1e30 for daqp): lo <= (Ain Z) z <= hi."""
+        if self._AinZ is None:
+            self._AinZ = self.on_free(self.Ain)
         Ah0 = self.Ain @ self.x0
-        return self.on_free(self.Ain), np.maximum(self.lo - Ah0, -_BIG), np.minimum(self.hi - Ah0, _BIG)
+        return self._AinZ, np.maximum(self.lo - Ah0, -_BIG), np.minimum(self.hi - Ah0, _BIG)
 
     def held_satisfied(self, x: np.ndarray) -> bool:
         if self.Ain.shape[0] == 0:
