@@ -251,8 +251,9 @@ def test_the_first_seconds_of_two_cmu_dances_run_through_physically(clip, talos)
 
 
 def test_a_motion_the_robot_cannot_perform_stops_the_run(talos):
-    """A joint over its URDF torque limit for 50 ms, or a sole in contact 1 cm from where its contact
-    began, is a fall (loop.Performability): brief excesses are not."""
+    """A joint over its URDF torque limit for 50 ms, a sole in contact 1 cm from where its contact
+    began, or a joint 5 mrad beyond its position limit is a fall (loop.Performability): brief torque
+    excesses are not."""
     from types import SimpleNamespace
 
     from dynamimic.control.inverse_dynamics import DynamicsOptions, InverseDynamics
@@ -288,6 +289,57 @@ def test_a_motion_the_robot_cannot_perform_stops_the_run(talos):
     Performability(talos, options).check(0.5, SimpleNamespace(tau=np.zeros_like(over)), idyn)
     with pytest.raises(DivergenceError, match="right_sole_link, due to land at 0.300 s, has not reached the floor"):
         Performability(talos, options).check(0.501, SimpleNamespace(tau=np.zeros_like(over)), idyn)
+    idyn.waiting.clear()
+    elbow = talos.actuated_joint_names.index("arm_left_4_joint")   # moves no sole
+    q = idyn.state.q.copy()
+    q[7 + elbow] = talos.model.lowerPositionLimit[7 + elbow] - 0.004   # within the tolerance: no fall
+    idyn.update(0.0, q, np.zeros(talos.nv))
+    Performability(talos, options).check(0.0, SimpleNamespace(tau=np.zeros_like(over)), idyn)
+    q[7 + elbow] -= 0.002
+    idyn.update(0.0, q, np.zeros(talos.nv))
+    with pytest.raises(DivergenceError, match="arm_left_4_joint is 6 mrad beyond its position limit"):
+        Performability(talos, options).check(0.0, SimpleNamespace(tau=np.zeros_like(over)), idyn)
+
+
+@pytest.mark.parametrize("speed", [0.5, 2.0, 5.0, 8.0])
+def test_the_braking_bound_stops_a_joint_at_its_limit(speed):
+    """A joint 1 rad from its limit, driven at it as hard as the braking bound lets it (a task that wants
+    it through the stop), integrated as the loop does: where the planned deceleration can stop it
+    (v²/2a < 1 rad) it never passes the limit, brakes at most at that deceleration and comes to rest on
+    the limit; where it cannot (8 rad/s), it overshoots by what that deceleration leaves, and comes back."""
+    from dynamimic.control.inverse_dynamics import braking_bound
+
+    dt, a = 1e-3, 20.0
+    q, v, peak, hardest = 0.0, speed, 0.0, 0.0
+    for _ in range(3000):
+        accel = min(float(braking_bound(np.array([1.0 - q]), np.array([v]), a, dt)[0]), 1e3)
+        v += accel * dt
+        q += v * dt
+        peak, hardest = max(peak, q), min(hardest, accel)
+    assert hardest >= -a
+    assert q == pytest.approx(1.0, abs=1e-6) and v == pytest.approx(0.0, abs=1e-3)
+    stop = speed ** 2 / (2 * a)
+    if stop < 1.0:
+        assert peak <= 1.0 + 1e-12
+    else:
+        assert peak - 1.0 == pytest.approx(stop - 1.0, abs=0.01)
+
+
+def test_a_posture_target_beyond_a_joint_limit_stops_at_the_limit(talos):
+    """An elbow sent 0.6 rad past its limit by its posture target (ramped in over 0.8 s, so that it
+    arrives fast) stops on the limit: never beyond it, within the torque limits, the physics exact."""
+    elbow = "arm_left_4_joint"
+    i = talos.joint_q_index(elbow)
+    limit = talos.model.lowerPositionLimit[i]
+    reference = ReferenceTrajectory(standing_reference(talos, 2.0, {elbow: limit - 0.6}), talos)
+    motion = run_inverse_dynamics(talos, reference, default_stack(talos, reference))
+    assert motion.q[:, i].min() >= limit - 1e-9
+    assert motion.q[-1, i] == pytest.approx(limit, abs=1e-3)
+    assert np.abs(motion.v[:, i - 1]).max() > 1.0    # it did arrive fast
+    effort = talos.model.effortLimit[6:]
+    assert np.all(np.abs(motion.tau) <= effort + 1e-6)
+    assert motion.hqp_failures == 0
+    check_physics(motion, talos)
 
 
 def test_a_sole_lands_only_once_it_reaches_the_floor(talos):

@@ -50,8 +50,10 @@ class DynamicsOptions:
     # light arms to keep the COM) would otherwise ask for hundreds of rad/s². Well-conditioned rows
     # (singular values near 1: postures, hands) change by (λ/σ)² ≈ 0.1 %.
     task_damping: float = 0.03
-    joint_limits: bool = True      # position (look-ahead `limit_horizon`) and velocity limits on q̈
-    limit_horizon: float = 0.05    # s: q + q̇ h + ½ q̈ h² stays within the position limits
+    joint_limits: bool = True      # position and velocity limits on q̈ (braking_bound)
+    # rad/s²: the deceleration a joint is planned to brake with before its position limit. A joint's
+    # speed toward its limit is kept where this deceleration still stops it there (braking_bound).
+    limit_deceleration: float = 20.0
     contact_kp: float = 100.0      # contact drift stabilisation, 1/s² (0: the paper's exact eq. 2)
     transition: float = 0.1        # s: a contact's load ramps in after landing and out before lift-off
 
@@ -93,6 +95,25 @@ def shrink_sole(surface: ContactSurface, margin: float) -> ContactSurface:
     return dataclasses.replace(surface, vertices=shrunk)
 
 
+def braking_bound(distance: np.ndarray, v: np.ndarray, deceleration: float, dt: float) -> np.ndarray:
+    """The largest q̈ that leaves a joint, `distance` from its limit and moving toward it at v, able to
+    stop there braking at `deceleration` a. With the loop's step (v₁ = v + q̈ dt, then q₁ = q + v₁ dt),
+    the velocity after the step must satisfy v₁ ≤ √(2 a (distance − v₁ dt)): a discrete-time viability
+    bound (Del Prete, "Joint position and velocity bounds in discrete-time acceleration/torque control of
+    robot manipulators", RA-L 2018), which also keeps q₁ within the limit. Past the limit (distance < 0)
+    v₁ is the same speed away from it. Where that would take more than a of braking (the joint is already
+    too fast for a), the bound is −a: the joint brakes as planned, and overshoots by what a cannot stop.
+
+    The former bound, q + v h + ½ q̈ h² within the limit over h = 50 ms, is a spring-damper at ζ = 0.71
+    once active: it overshot the limits (the jump's knee by 22 mrad) and asked for v/h of braking
+    wherever v h reached the distance (the jump's hip pitch: 42 rad/s² at 2.7 rad/s, 1.4 times its
+    torque limit).
+    """
+    ramp = deceleration * dt
+    v_next = np.sign(distance) * (np.sqrt(ramp * ramp + 2.0 * deceleration * np.abs(distance)) - ramp)
+    return np.maximum((v_next - v) / dt, -deceleration)
+
+
 class InverseDynamics:
     def __init__(self, robot: RobotModel, stack: Stack, options: DynamicsOptions, t_end: float):
         self.robot = robot
@@ -116,6 +137,7 @@ class InverseDynamics:
         self._joint_rows: dict[int, np.ndarray] = {}   # n -> the rows selecting q̈ of the actuated joints
         self._committed: set[tuple[str, float]] = set()   # lift-offs whose load ramp has begun
         self.waiting: dict[str, float] = {}   # soles whose touch-down waits -> when it was due
+        self.state: State | None = None       # the last update's
         tau_max = self.model.effortLimit[6:]
         self._torque_rows = np.flatnonzero(np.isfinite(tau_max) & (tau_max > 0))
         self._tau_scale = 1.0 / (tau_max[self._torque_rows] * options.torque_margin)
@@ -128,7 +150,8 @@ class InverseDynamics:
         pin.forwardKinematics(model, data, q, v, self._zero)  # a = 0: classical accelerations are J̇ q̇
         pin.updateFramePlacements(model, data)
         pin.centerOfMass(model, data, pin.KinematicLevel.ACCELERATION)  # c, ċ, c̈ drift from the kinematics above
-        return State(t, q, v, model, data)
+        self.state = State(t, q, v, model, data)
+        return self.state
 
     def _update_contacts(self, t: float) -> None:
         for schedule in self.stack.contacts:
@@ -275,11 +298,10 @@ class InverseDynamics:
         levels = []
         if opt.joint_limits:
             # One row per joint (two parallel rows would make a degenerate corner for the QP): the
-            # velocity bound and the position look-ahead, the position bound winning where they conflict.
-            q, v = state.q[7:], state.v[6:]
-            h, dt = opt.limit_horizon, opt.dt
-            pos_lo = 2.0 * (model.lowerPositionLimit[7:] - q - v * h) / h ** 2
-            pos_hi = 2.0 * (model.upperPositionLimit[7:] - q - v * h) / h ** 2
+            # velocity bound and the braking bound, the position's winning where they conflict.
+            q, v, dt = state.q[7:], state.v[6:], opt.dt
+            pos_hi = braking_bound(model.upperPositionLimit[7:] - q, v, opt.limit_deceleration, dt)
+            pos_lo = np.minimum(-braking_bound(q - model.lowerPositionLimit[7:], -v, opt.limit_deceleration, dt), pos_hi)
             lower = np.maximum(pos_lo, (-model.velocityLimit[6:] - v) / dt)
             upper = np.minimum(pos_hi, (model.velocityLimit[6:] - v) / dt)
             clash = lower > upper

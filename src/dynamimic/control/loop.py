@@ -44,6 +44,10 @@ TORQUE_EXCESS_SPAN = 0.05   # s over the URDF's effort limit (checked where torq
 MAX_SOLE_SLIP = 0.01        # m, in x-y from where its contact began
 MAX_SOLE_LIFT = 0.01        # m: a sole in contact this far above the floor is not on it
 MAX_LANDING_DELAY = 0.2     # s: a swing sole that has not reached the floor this long after its landing
+# rad: a joint this far beyond its URDF position limit (the braking bound keeps a joint within them
+# wherever its deceleration can; beyond, it is being forced through its stop: 22 mrad at the jump's knee,
+# 05_02's and 05_09's, and the walk's ankle, under the former look-ahead bound)
+MAX_LIMIT_EXCESS = 0.005
 
 
 class DivergenceError(RuntimeError):
@@ -268,8 +272,8 @@ def run_inverse_dynamics(robot: RobotModel, reference: ReferenceTrajectory, stac
 class Performability:
     """Raises a DivergenceError where a joint's torque has stayed beyond its URDF limit for
     TORQUE_EXCESS_SPAN, a sole in contact has slid MAX_SOLE_SLIP from where its contact began or is
-    MAX_SOLE_LIFT above the floor, or a swing sole has not reached the floor MAX_LANDING_DELAY after its
-    landing."""
+    MAX_SOLE_LIFT above the floor, a swing sole has not reached the floor MAX_LANDING_DELAY after its
+    landing, or a joint is MAX_LIMIT_EXCESS beyond its position limit (where joint limits are on)."""
 
     def __init__(self, robot: RobotModel, options: DynamicsOptions):
         limits = robot.model.effortLimit[6:]
@@ -277,6 +281,8 @@ class Performability:
         self.limits = np.where(limits > 0, limits, np.inf) if options.torque_limits else np.full(len(limits), np.inf)
         self.over = np.zeros(len(limits), dtype=int)   # consecutive steps over the limit, per joint
         self.span = max(1, int(round(TORQUE_EXCESS_SPAN / options.dt)))
+        model = robot.model
+        self.position_limits = (model.lowerPositionLimit[7:], model.upperPositionLimit[7:]) if options.joint_limits else None
 
     def check(self, t: float, res, idyn: InverseDynamics) -> None:
         ratio = np.abs(res.tau) / self.limits
@@ -286,6 +292,13 @@ class Performability:
             raise DivergenceError(t, f"at t = {t:.3f} s {self.names[j]} has needed more than its torque limit "
                                   f"for {TORQUE_EXCESS_SPAN * 1e3:.0f} ms ({res.tau[j]:.0f} N.m, {ratio[j]:.1f} times "
                                   "it): the stack could not keep the motion performable")
+        if self.position_limits is not None:
+            q = idyn.state.q[7:]
+            excess = np.maximum(self.position_limits[0] - q, q - self.position_limits[1])
+            j = int(np.argmax(excess))
+            if excess[j] > MAX_LIMIT_EXCESS:
+                raise DivergenceError(t, f"at t = {t:.3f} s {self.names[j]} is {excess[j] * 1e3:.0f} mrad beyond its position "
+                                      "limit: the stack could not keep the motion performable")
         for frame, contact in idyn.active.items():
             position = idyn.data.oMf[contact.surface.frame_id].translation
             slip = np.linalg.norm(position[:2] - contact.anchor.translation[:2])
