@@ -67,14 +67,17 @@ def time_us(fn, repeats):
 def main() -> int:
     rng = np.random.default_rng(0)
     problems = [talos_size_problem(rng) for _ in range(20)]
-    results = {}
-    for name, fn, reps in (("fast", solve, 20), ("reference", solve_reference, 3), ("weighted", weighted_qp, 20)):
-        med, p95 = [], []
-        for levels, n in problems:
+    solvers = (("fast", solve, 20), ("reference", solve_reference, 3), ("weighted", weighted_qp, 20))
+    samples = {name: ([], []) for name, _, _ in solvers}
+    # problem by problem, the solvers in turn: this machine's speed drifts within minutes, and the
+    # ratios should compare solves made seconds apart
+    for levels, n in problems:
+        for name, fn, reps in solvers:
             m, p = time_us(lambda: fn(levels, n), reps)
-            med.append(m)
-            p95.append(p)
-        results[name] = {"median_us": float(np.median(med)), "p95_us": float(np.median(p95))}
+            samples[name][0].append(m)
+            samples[name][1].append(p)
+    results = {name: {"median_us": float(np.median(med)), "p95_us": float(np.median(p95))}
+               for name, (med, p95) in samples.items()}
     diff = max(np.abs(solve(l, n).slack_norms - solve_reference(l, n).slack_norms).max() for l, n in problems)
     for name, r in results.items():
         print(f"{name:10s} median {r['median_us']:8.0f} µs   p95 {r['p95_us']:8.0f} µs")

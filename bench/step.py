@@ -2,7 +2,8 @@
 
 1. standing: Talos in half_sitting, both soles in contact, dynamimic's default stack (dynamics ≺
    contacts ≺ contact forces ≺ limits ≺ balance ≺ posture ≺ rest, strict) against TSID 1.7.1 on the same
-   robot, contacts (same vertices, μ) and tasks (COM + posture, weighted), both integrated 2 s at 1 kHz;
+   robot, contacts (same vertices, μ) and tasks (COM + posture, weighted), both integrated 2 s at 1 kHz,
+   alternated 3 times (each side's fastest round is kept: see standing_side_by_side);
 2. the demo dance and a shared CMU clip (cmu_05_02_dance), the first seconds of each: median / p95 step
    time and the real-time factor of the whole loop (or where the motion diverged);
 3. for each of our runs, the median time of the step's parts: Pinocchio's terms, building the levels,
@@ -42,6 +43,7 @@ TSID_PYTHON = REPO / ".venv-tsid" / "bin" / "python"
 CLIP = REPO.parent / "shared" / "data" / "mocap" / "cmu_05_02_dance.bvh"
 CLIP_SECONDS = 4.0
 STANDING_SECONDS = 2.0
+STANDING_ROUNDS = 3
 POSTURE_KP = 100.0
 
 
@@ -114,11 +116,28 @@ def tsid_standing(robot, steps: int) -> dict:
     return out
 
 
+def standing_side_by_side(robot) -> tuple[dict, dict]:
+    """Ours and TSID's standing runs, alternated STANDING_ROUNDS times: this machine's speed drifts by
+    tens of percent within minutes (TSID's median went 381-631 µs in one session), so each side keeps
+    its fastest round, and the ratio compares runs made minutes apart at most."""
+    rounds = []
+    for _ in range(STANDING_ROUNDS):
+        standing, sag = ours(robot, standing_reference(robot, STANDING_SECONDS), STANDING_SECONDS)
+        standing["base_drift_m"] = sag
+        rounds.append((standing, tsid_standing(robot, int(STANDING_SECONDS * 1000) + 1)))
+    standing = min((r[0] for r in rounds), key=lambda r: r["median_us"])
+    standing["round_medians_us"] = [r[0]["median_us"] for r in rounds]
+    available = [r[1] for r in rounds if r[1].get("available")]
+    if not available:
+        return standing, rounds[0][1]
+    tsid = min(available, key=lambda r: r["median_us"])
+    tsid["round_medians_us"] = [r["median_us"] for r in available]
+    return standing, tsid
+
+
 def main() -> None:
     robot = load_robot("talos")
-    standing, sag = ours(robot, standing_reference(robot, STANDING_SECONDS), STANDING_SECONDS)
-    standing["base_drift_m"] = sag
-    tsid = tsid_standing(robot, int(STANDING_SECONDS * 1000) + 1)
+    standing, tsid = standing_side_by_side(robot)
     results = {"robot": "talos", "standing_dynamimic": standing, "standing_tsid": tsid, "clips": {}}
     if tsid.get("available"):
         results["ratio_dynamimic_over_tsid_median"] = standing["median_us"] / tsid["median_us"]

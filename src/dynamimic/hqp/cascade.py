@@ -355,8 +355,8 @@ def _least_norm(space: _Subspace) -> tuple[np.ndarray, bool]:
     if space.held_satisfied(x_proj):
         return x_proj, True
     Ch, lo_h, hi_h = space.held_rows()
-    lo = np.r_[np.full(space.free, -_BIG), lo_h]
-    hi = np.r_[np.full(space.free, _BIG), hi_h]
+    lo = np.concatenate([np.full(space.free, -_BIG), lo_h])
+    hi = np.concatenate([np.full(space.free, _BIG), hi_h])
     for tol in (1e-10, 1e-8, 1e-6):
         z, _, exitflag, _ = daqp.solve(np.eye(space.free), space.Z.T @ space.x0, Ch, hi, lo, primal_tol=tol)
         if exitflag >= 1 and _within(Ch @ z, lo_h, hi_h):
