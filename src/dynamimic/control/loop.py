@@ -44,9 +44,9 @@ TORQUE_EXCESS_SPAN = 0.05   # s over the URDF's effort limit (checked where torq
 MAX_SOLE_SLIP = 0.01        # m, in x-y from where its contact began
 MAX_SOLE_LIFT = 0.01        # m: a sole in contact this far above the floor is not on it
 MAX_LANDING_DELAY = 0.2     # s: a swing sole that has not reached the floor this long after its landing
-# rad: a joint this far beyond its URDF position limit (the braking bound keeps a joint within them
-# wherever its deceleration can; beyond, it is being forced through its stop: 22 mrad at the jump's knee,
-# 05_02's and 05_09's, and the walk's ankle, under the former look-ahead bound)
+# rad: a joint this far beyond its URDF position limit is being forced through its stop (the braking
+# bound keeps a joint within them wherever its deceleration can; under the former look-ahead bound the
+# jump's and 05_02's knees went 22 mrad past, the walk's ankle 20, 05_09's torso 17, unflagged)
 MAX_LIMIT_EXCESS = 0.005
 
 

@@ -16,7 +16,8 @@ Where both QP solvers fail on a level, it is held where the levels above left it
 on (status "solver_failure", failed_level: the first such level).
 
 Exactness: the QP stages carry a proximal term ε‖z‖² (slacks have unit weight) with ε = 1e-8, raised
-to 1e-6 then 1e-4, and finally handed to ProxQP, only when daqp fails on a degenerate level. Slack
+to 1e-6 then 1e-4, then retried with daqp's primal tolerance at 1e-6, and finally handed to ProxQP,
+only when daqp fails on a degenerate level. Slack
 norms agree with the exact cascade to about 1e-7 of the problem's scale (the tests hold 1e-4 relative,
 for the raised-ε cases). Rank decisions keep the pivoted R's diagonal above 1e-9 · max(1, |R_00|).
 """
@@ -32,6 +33,11 @@ from .levels import FEASIBILITY_TOL, Level, Solution, check_levels, make_solutio
 
 _EPS_Z = 1e-8
 _EPS_LADDER = (_EPS_Z, 1e-6, 1e-4)  # retried on a solver failure
+# (ε, daqp's primal tolerance) for the slack QP of a level: the ε ladder, then a looser tolerance inside
+# daqp (the answer is still checked to 1e-7 by _within). At a degenerate vertex (05_02's single-support
+# posture level: 12 force bounds active on 10 free variables, of rank 9) daqp reports the QP infeasible
+# whatever ε; the looser tolerance solved 22 of 40 such captured QPs, where the rest fall to ProxQP.
+_QP_LADDER = tuple((eps, 1e-10) for eps in _EPS_LADDER) + ((_EPS_Z, 1e-6),)
 _RANK_TOL = 1e-9
 _BIG = 1e30
 _FALLBACK = 100  # exit code marking a level solved by the ProxQP fallback
@@ -187,9 +193,9 @@ def _level_qp(space: _Subspace, level: Level, proxqp: bool = True, C: np.ndarray
     hi = np.concatenate([np.minimum(level.ub - Ax0, _BIG), hi_h])
     sense = np.where(lo == hi, 5, 0).astype(np.intc)
     H = np.eye(r + m)
-    for eps in _EPS_LADDER:  # daqp can report a degenerate problem infeasible when ε is tiny
+    for eps, tol in _QP_LADDER:  # daqp can report a degenerate problem infeasible when ε is tiny
         H[np.arange(r), np.arange(r)] = max(eps, level.damping ** 2)
-        y, _, exitflag, _ = daqp.solve(H, np.zeros(r + m), Aqp, hi, lo, sense, primal_tol=1e-10)
+        y, _, exitflag, _ = daqp.solve(H, np.zeros(r + m), Aqp, hi, lo, sense, primal_tol=tol)
         if exitflag >= 1 and _within(Aqp @ y, lo, hi):
             return y[:r], exitflag
     if level.is_equality.all():  # w eliminated: the form daqp solved where the (z, w) one failed
