@@ -17,9 +17,8 @@ on (status "solver_failure", failed_level: the first such level).
 
 Exactness: the QP stages carry a proximal term ε‖z‖² (slacks have unit weight) with ε = 1e-8, raised
 to 1e-6 then 1e-4, then retried with daqp's primal tolerance at 1e-6, and finally handed to ProxQP,
-only when daqp fails on a degenerate level. Slack
-norms agree with the exact cascade to about 1e-7 of the problem's scale (the tests hold 1e-4 relative,
-for the raised-ε cases). Rank decisions keep the pivoted R's diagonal above 1e-9 · max(1, |R_00|).
+only when daqp fails on a degenerate level. Slack norms agree with the exact cascade to about 1e-7 of
+the problem's scale (the tests hold 1e-4 relative, for the raised-ε cases). Rank decisions keep the pivoted R's diagonal above 1e-9 · max(1, |R_00|).
 """
 
 from __future__ import annotations
@@ -89,10 +88,10 @@ class _Subspace:
     def hold_inequalities(self, A, lo, hi) -> None:
         """Hold rows that x0 satisfies; the bounds widen by a round-off tolerance and, where the QP
         left x0 a hair outside, up to x0, so that z = 0 stays feasible for every later level."""
-        Ax = A @ self.x0
-        tol = FEASIBILITY_TOL * (1.0 + np.abs(Ax))
         if A.shape[0] == 0:
             return
+        Ax = A @ self.x0
+        tol = FEASIBILITY_TOL * (1.0 + np.abs(Ax))
         self.Ain = np.vstack([self.Ain, A])
         self.lo = np.concatenate([self.lo, np.minimum(lo - tol, Ax)])
         self.hi = np.concatenate([self.hi, np.maximum(hi + tol, Ax)])
