@@ -118,7 +118,7 @@ def tsid_standing(robot, steps: int) -> dict:
 
 def standing_side_by_side(robot) -> tuple[dict, dict]:
     """Ours and TSID's standing runs, alternated STANDING_ROUNDS times: this machine's speed drifts by
-    tens of percent within minutes (TSID's median went 381-631 µs in one session), so each side keeps
+    tens of percent within minutes (TSID's median went 381-743 µs in one session), so each side keeps
     its fastest round, and the ratio compares runs made minutes apart at most."""
     rounds = []
     for _ in range(STANDING_ROUNDS):
