@@ -23,6 +23,8 @@ the problem's scale (the tests hold 1e-4 relative, for the raised-ε cases). Ran
 
 from __future__ import annotations
 
+import functools
+
 import daqp
 import numpy as np
 import proxsuite
@@ -79,7 +81,7 @@ class _Subspace:
         self._AinZ = None
         if self.Ain.shape[0]:
             AinZ = self.Ain @ self.Z
-            live = np.linalg.norm(AinZ, axis=1) > _RANK_TOL * np.maximum(1.0, self._row_norms)
+            live = np.sqrt((AinZ * AinZ).sum(axis=1)) > _RANK_TOL * np.maximum(1.0, self._row_norms)
             if not live.all():
                 self.Ain, self.lo, self.hi, self._row_norms = self.Ain[live], self.lo[live], self.hi[live], self._row_norms[live]
                 AinZ = AinZ[live]
@@ -95,7 +97,7 @@ class _Subspace:
         self.Ain = np.vstack([self.Ain, A])
         self.lo = np.concatenate([self.lo, np.minimum(lo - tol, Ax)])
         self.hi = np.concatenate([self.hi, np.maximum(hi + tol, Ax)])
-        self._row_norms = np.concatenate([self._row_norms, np.linalg.norm(A, axis=1)])
+        self._row_norms = np.concatenate([self._row_norms, np.sqrt((A * A).sum(axis=1))])
         self._AinZ = None
 
     def include_x0(self) -> None:
@@ -117,13 +119,13 @@ class _Subspace:
         if self.Ain.shape[0] == 0:
             return True
         Ax = self.Ain @ x
-        return bool(np.all(Ax >= self.lo) and np.all(Ax <= self.hi))
+        return bool(((Ax >= self.lo) & (Ax <= self.hi)).all())
 
 
 def _within(Ax: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> bool:
     """Check a QP's answer: daqp has returned "optimal" with rows violated by several units."""
     tol = 1e-7 * (1.0 + np.abs(Ax))
-    return bool(np.all(Ax >= lo - tol) and np.all(Ax <= hi + tol))
+    return bool(((Ax >= lo - tol) & (Ax <= hi + tol)).all())
 
 
 def _row_space(C: np.ndarray):
@@ -163,13 +165,22 @@ def _least_squares(C: np.ndarray, d: np.ndarray, damping: float = 0.0):
     dp = d[perm]
     if damping == 0.0 and rank == C.shape[0]:
         y = lapack.dtrtrs(R, dp, lower=0, trans=1)[0]
-    else:
-        L, rhs = np.triu(R).T, dp
-        if damping > 0.0:
-            L = np.vstack([L, damping * np.eye(rank)])
-            rhs = np.concatenate([dp, np.zeros(rank)])
+    else:  # [Rᵀ; λ I], filled in place
+        m = C.shape[0]
+        rows = m + rank if damping > 0.0 else m
+        L, rhs = np.zeros((rows, rank)), np.zeros(rows)
+        L[:m] = R.T
+        L[:rank][_strictly_upper(rank)] = 0.0   # Rᵀ's upper part: R's reflector data
+        L.reshape(-1)[m * rank::rank + 1] = damping   # the λ I block: entries (m + i, i)
+        rhs[:m] = dp
         y = lapack.dgels(L, rhs)[1][:rank]
     return Q[:, :rank] @ y, Q[:, rank:]
+
+
+@functools.lru_cache(maxsize=128)
+def _strictly_upper(k: int) -> np.ndarray:
+    """The mask of a k×k matrix's entries above the diagonal."""
+    return np.triu(np.ones((k, k), dtype=bool), 1)
 
 
 def _level_qp(space: _Subspace, level: Level, proxqp: bool = True, C: np.ndarray | None = None):
@@ -184,20 +195,25 @@ def _level_qp(space: _Subspace, level: Level, proxqp: bool = True, C: np.ndarray
     Ax0 = level.A @ space.x0
     Ch, lo_h, hi_h = space.held_rows()
     # [C −I; Ch 0] (z, w) within [lo, hi], filled in place (stacking the blocks cost as much as daqp)
-    Aqp = np.zeros((m + Ch.shape[0], r + m))
+    rows, cols = m + Ch.shape[0], r + m
+    Aqp = np.zeros((rows, cols))
     Aqp[:m, :r] = C
-    Aqp[np.arange(m), r + np.arange(m)] = -1.0
+    Aqp.reshape(-1)[r:m * cols:cols + 1] = -1.0   # the −I block: entries (i, r + i)
     Aqp[m:, :r] = Ch
-    lo = np.concatenate([np.maximum(level.lb - Ax0, -_BIG), lo_h])
-    hi = np.concatenate([np.minimum(level.ub - Ax0, _BIG), hi_h])
-    sense = np.where(lo == hi, 5, 0).astype(np.intc)
-    H = np.eye(r + m)
+    lo, hi = np.empty(rows), np.empty(rows)
+    np.maximum(level.lb - Ax0, -_BIG, out=lo[:m])
+    np.minimum(level.ub - Ax0, _BIG, out=hi[:m])
+    lo[m:], hi[m:] = lo_h, hi_h
+    sense = np.zeros(rows, dtype=np.intc)
+    sense[lo == hi] = 5
+    H = np.eye(cols)
+    z_diagonal = H.reshape(-1)[:r * (cols + 1):cols + 1]   # a view of the z block's diagonal
     for eps, tol in _QP_LADDER:  # daqp can report a degenerate problem infeasible when ε is tiny
-        H[np.arange(r), np.arange(r)] = max(eps, level.damping ** 2)
+        z_diagonal[:] = max(eps, level.damping ** 2)
         y, _, exitflag, _ = daqp.solve(H, np.zeros(r + m), Aqp, hi, lo, sense, primal_tol=tol)
         if exitflag >= 1 and _within(Aqp @ y, lo, hi):
             return y[:r], exitflag
-    if level.is_equality.all():  # w eliminated: the form daqp solved where the (z, w) one failed
+    if level.all_equality:  # w eliminated: the form daqp solved where the (z, w) one failed
         z = _equality_level_qp(space, level, C, Ax0)
         if z is not None:
             return z, _FALLBACK
@@ -205,7 +221,7 @@ def _level_qp(space: _Subspace, level: Level, proxqp: bool = True, C: np.ndarray
         return None, exitflag
     # Last resort on a degenerate level: ProxQP, whose proximal method takes the semidefinite cost and
     # dependent rows as they are (counted in Solution.info["fallbacks"]).
-    H[np.arange(r), np.arange(r)] = 0.0
+    z_diagonal[:] = 0.0
     res = proxsuite.proxqp.dense.solve(H, np.zeros(r + m), None, None, Aqp, lo, hi,
                                        eps_abs=1e-10, eps_rel=0.0, max_iter=_PROXQP_MAX_ITER)
     if res.info.status == proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED and _within(Aqp @ res.x, lo, hi):
@@ -231,7 +247,7 @@ def _constrained_point(space: _Subspace, level: Level):
         return None
     Ax = A @ z
     tol = FEASIBILITY_TOL * (1.0 + np.abs(Ax))
-    return z if np.all(Ax >= lo - tol) and np.all(Ax <= hi + tol) else None
+    return z if ((Ax >= lo - tol) & (Ax <= hi + tol)).all() else None
 
 
 def _equality_level_qp(space: _Subspace, level: Level, C: np.ndarray, Ax0: np.ndarray):
@@ -265,9 +281,9 @@ def solve(levels: list[Level], n: int | None = None, proxqp: bool = True) -> Sol
         eq = level.is_equality
         # the level's rows on z and their nullspace, where the least-squares step below computed them
         C = nullspace = None
-        if eq.all():
+        if level.all_equality:
             C = space.on_free(level.A)
-            if np.abs(C).max() <= _RANK_TOL * max(1.0, np.abs(level.A).max()):
+            if np.abs(C).max() <= _RANK_TOL * max(1.0, level.abs_max):
                 continue  # the rows no longer depend on the free variables: their value is settled
             # Only the leading run of equality levels is tried jointly (in the inverse dynamics:
             # dynamics + contacts, always compatible); task levels below usually conflict, and a failed
@@ -285,7 +301,7 @@ def solve(levels: list[Level], n: int | None = None, proxqp: bool = True) -> Sol
                 space.x0 = x_try
                 space.restrict(nullspace)
                 continue
-        elif np.all(level.violation(space.x0) <= FEASIBILITY_TOL):
+        elif (level.violation(space.x0) <= FEASIBILITY_TOL).all():
             space.hold_inequalities(level.A[~eq], level.lb[~eq], level.ub[~eq])
             space.fix_rows(level.A[eq])
             continue
@@ -323,7 +339,7 @@ def _equality_run(levels: list[Level], k: int) -> list[Level]:
     """The consecutive all-equality levels starting at k."""
     run = []
     for level in levels[k:]:
-        if level.rows == 0 or not level.is_equality.all() or level.damping > 0:
+        if level.rows == 0 or not level.all_equality or level.damping > 0:
             break
         run.append(level)
     return run

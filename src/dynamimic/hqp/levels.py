@@ -65,6 +65,7 @@ class Level:
             raise HqpInputError(f"{self._label}: lb > ub in row {bad} ({self.lb[bad]} > {self.ub[bad]})")
         if m and (self.lb.max() == np.inf or self.ub.min() == -np.inf):
             raise HqpInputError(f"{self._label}: a row bounded by lb = +inf or ub = -inf can never hold")
+        self._set_row_kinds(self.lb == self.ub)
 
     @property
     def _label(self) -> str:
@@ -75,6 +76,7 @@ class Level:
         sub = object.__new__(Level)
         sub.A, sub.lb, sub.ub, sub.name = self.A[rows], self.lb[rows], self.ub[rows], self.name
         sub.damping, sub.feasible = self.damping, self.feasible
+        sub._set_row_kinds(self.is_equality[rows])
         return sub
 
     @classmethod
@@ -87,8 +89,18 @@ class Level:
         return self.A.shape[0]
 
     @property
-    def is_equality(self) -> np.ndarray:
-        return self.lb == self.ub
+    def abs_max(self) -> float:
+        """The largest |entry| of A (0 for no rows), computed once."""
+        if self._abs_max is None:
+            self._abs_max = float(np.abs(self.A).max()) if self.A.size else 0.0
+        return self._abs_max
+
+    def _set_row_kinds(self, is_equality: np.ndarray) -> None:
+        """is_equality (read-only: per row, lb == ub) and all_equality, kept: the solvers ask for them many
+        times per solve, and a level's rows never change once made."""
+        is_equality.setflags(write=False)
+        self.is_equality, self.all_equality = is_equality, bool(is_equality.all())
+        self._abs_max = None
 
     def violation(self, x: np.ndarray) -> np.ndarray:
         """w: how much each row is violated at x (0 where it holds)."""

@@ -27,7 +27,7 @@ class WorkingSetSolver:
 
     def solve(self, levels: list[Level], n: int) -> Solution:
         # Only levels with inequality rows are screened (equality rows are always in).
-        screened = [k for k, lvl in enumerate(levels) if not lvl.is_equality.all()]
+        screened = [k for k, lvl in enumerate(levels) if not lvl.all_equality]
         keeps = {k: self._keep.get((levels[k].name, levels[k].rows), levels[k].is_equality) | levels[k].is_equality
                  for k in screened}
         rounds = 0
