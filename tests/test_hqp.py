@@ -193,6 +193,8 @@ def test_paper_structure_dynamics_contact_unilateral_then_conflicting_tasks():
     (lambda: Level(np.array([[np.nan, 1.0]]), [0.0], [1.0], "task"), "level 'task': A contains NaN"),
     (lambda: Level(np.ones((1, 2)), [1.0], [0.0], "limits"), "level 'limits': lb > ub in row 0"),
     (lambda: Level(np.ones((1, 2)), [np.nan], [0.0], "x"), "level 'x': lb or ub contains NaN"),
+    (lambda: Level.equality(np.ones((2, 2)), [0.0, np.nan], "posture"), "level 'posture': lb or ub contains NaN"),
+    (lambda: Level.equality(np.ones((2, 2)), [0.0, np.inf], "com"), "level 'com': a row bounded by lb = \\+inf"),
 ])
 def test_bad_levels_name_the_level(make, message):
     with pytest.raises(HqpInputError, match=message):

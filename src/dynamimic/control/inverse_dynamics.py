@@ -22,7 +22,7 @@ from ..robot.model import ContactSurface, RobotModel
 from .contacts import SoleContact
 from .steps import MIN_SWING
 from .stack import Stack
-from .tasks import State
+from .tasks import State, contiguous_index
 
 GRAVITY = 9.81
 
@@ -139,8 +139,9 @@ class InverseDynamics:
         self.waiting: dict[str, float] = {}   # soles whose touch-down waits -> when it was due
         self.state: State | None = None       # the last update's
         tau_max = self.model.effortLimit[6:]
-        self._torque_rows = np.flatnonzero(np.isfinite(tau_max) & (tau_max > 0))
-        self._tau_scale = 1.0 / (tau_max[self._torque_rows] * options.torque_margin)
+        limited = np.flatnonzero(np.isfinite(tau_max) & (tau_max > 0))
+        self._tau_scale = 1.0 / (tau_max[limited] * options.torque_margin)
+        self._torque_rows = contiguous_index(6 + limited) if limited.size else None   # rows of dyn_A
 
     # ----- state -----
     def update(self, t: float, q: np.ndarray, v: np.ndarray) -> State:
@@ -305,13 +306,14 @@ class InverseDynamics:
             lower = np.maximum(pos_lo, (-model.velocityLimit[6:] - v) / dt)
             upper = np.minimum(pos_hi, (model.velocityLimit[6:] - v) / dt)
             clash = lower > upper
-            lower[clash], upper[clash] = pos_lo[clash], pos_hi[clash]
+            if clash.any():
+                lower[clash], upper[clash] = pos_lo[clash], pos_hi[clash]
             if n not in self._joint_rows:
                 self._joint_rows[n] = np.zeros((nv - 6, n))
                 self._joint_rows[n][np.arange(nv - 6), np.arange(6, nv)] = 1.0
             levels.append(Level(self._joint_rows[n], lower, upper, "joint limits"))
-        if opt.torque_limits and self._torque_rows.size:
-            rows = 6 + self._torque_rows
+        if opt.torque_limits and self._torque_rows is not None:
+            rows = self._torque_rows
             # In shares of each limit: where the joint-limit level above leaves the limits no feasible point,
             # the least-squares compromise then spreads the excess in proportion to the limits. In N·m it
             # put it on the weakest joints (05_09 at 5.0 s: a 22 N·m shoulder at 3.7 times its limit,

@@ -20,7 +20,7 @@ from .reference import ReferenceTrajectory
 from .stack import ContactSchedule, Stack, WhileSwinging
 from .steps import feasible_schedules
 from .swing import ORIENTATION, POSITION, SwingTask, SwingTrajectory
-from .tasks import ComTask, PostureTask
+from .tasks import ComTask, PostureTask, contiguous_index
 
 POSTURE_PRIORITY = 100.0
 # The COM over the soles first: a swing foot or a COM height out of reach must not drag it off (05_09's
@@ -126,7 +126,7 @@ class Motion:
 
 
 def posture_target(reference: ReferenceTrajectory, v_indices: np.ndarray):
-    cols = np.asarray(v_indices) - 6
+    cols = contiguous_index(np.asarray(v_indices) - 6)
     return lambda t: tuple(x[cols] for x in reference.joints(t))
 
 

@@ -34,6 +34,15 @@ def derivative_gain(kp: float) -> float:
     return 2.0 * np.sqrt(kp)
 
 
+def contiguous_index(indices) -> slice | np.ndarray:
+    """A slice where the indices are consecutive (a joint group's usually are), else the index array:
+    slicing takes a view where fancy indexing copies, and the loop indexes every group at every step."""
+    indices = np.asarray(indices, dtype=int)
+    if indices.size and np.array_equal(indices, np.arange(indices[0], indices[0] + indices.size)):
+        return slice(int(indices[0]), int(indices[0]) + indices.size)
+    return indices
+
+
 class PostureTask:
     """Posture task, eq. (16)-(17): joints j..k follow q*(t).
 
@@ -44,7 +53,8 @@ class PostureTask:
     def __init__(self, name: str, v_indices, target: Trajectory, kp: float, feedforward: bool = False):
         self.name = name
         self.v_indices = np.asarray(v_indices, dtype=int)
-        self.q_indices = self.v_indices + 1  # 1-dof joints after the free flyer: q index = v index + 1
+        # 1-dof joints after the free flyer: q index = v index + 1
+        self._v_index, self._q_index = contiguous_index(self.v_indices), contiguous_index(self.v_indices + 1)
         self.target = target
         self.kp, self.kd = kp, derivative_gain(kp)
         self.feedforward = feedforward
@@ -55,7 +65,7 @@ class PostureTask:
 
     def rows(self, t: float, state: State):
         q_ref, v_ref, a_ref = self.target(t)
-        rhs = self.kp * (q_ref - state.q[self.q_indices]) + self.kd * (v_ref - state.v[self.v_indices])
+        rhs = self.kp * (q_ref - state.q[self._q_index]) + self.kd * (v_ref - state.v[self._v_index])
         if self.feedforward:
             rhs = rhs + a_ref
         if self._J is None or self._J.shape[1] != state.model.nv:

@@ -58,6 +58,12 @@ class Level:
         # a sum is finite only if every entry is (finite entries of a QP never reach 1e308).
         if not math.isfinite(self.A.sum()) and not np.isfinite(self.A).all():
             raise HqpInputError(f"{self._label}: A contains NaN or inf")
+        eq = self.lb == self.ub
+        if not (eq.all() and math.isfinite(self.lb.sum())):   # finite equalities (most levels) pass these
+            self._check_bounds(m)
+        self._set_row_kinds(eq)
+
+    def _check_bounds(self, m: int) -> None:
         if not (self.lb <= self.ub).all():
             if np.isnan(self.lb).any() or np.isnan(self.ub).any():
                 raise HqpInputError(f"{self._label}: lb or ub contains NaN")
@@ -65,7 +71,6 @@ class Level:
             raise HqpInputError(f"{self._label}: lb > ub in row {bad} ({self.lb[bad]} > {self.ub[bad]})")
         if m and (self.lb.max() == np.inf or self.ub.min() == -np.inf):
             raise HqpInputError(f"{self._label}: a row bounded by lb = +inf or ub = -inf can never hold")
-        self._set_row_kinds(self.lb == self.ub)
 
     @property
     def _label(self) -> str:
