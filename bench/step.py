@@ -7,7 +7,7 @@
 2. the demo dance and a shared CMU clip (cmu_05_02_dance), the first seconds of each: median / p95 step
    time and the real-time factor of the whole loop (or where the motion diverged);
 3. for each of our runs, the median time of the step's parts: Pinocchio's terms, building the levels,
-   the HQP.
+   the HQP; and the HQP's mean time per step split into daqp, LAPACK and the Python/numpy around them.
 
 TSID runs in its own environment (.venv-tsid, made by bench/setup_tsid.sh); without it the TSID
 column says so. Run: .venv/bin/python bench/step.py. Writes bench/results/step.json.
@@ -30,7 +30,7 @@ import numpy as np  # noqa: E402
 from dynamimic.control import ReferenceTrajectory, default_stack, run_inverse_dynamics  # noqa: E402
 from dynamimic.control.inverse_dynamics import InverseDynamics  # noqa: E402
 from dynamimic.control.loop import DivergenceError  # noqa: E402
-from dynamimic.hqp import WorkingSetSolver  # noqa: E402
+from dynamimic.hqp import WorkingSetSolver, cascade  # noqa: E402
 from dynamimic.control.reference import standing_reference  # noqa: E402
 from dynamimic.mocap import load_mocap  # noqa: E402
 from dynamimic.mocap.demo import write_demo_dance  # noqa: E402
@@ -54,33 +54,62 @@ def stats(times_s) -> dict:
 
 class StepParts:
     """Times of the parts of every control step, by wrapping their methods for one run: Pinocchio's terms
-    (InverseDynamics.update), building the levels (.levels), the HQP (WorkingSetSolver.solve)."""
+    (InverseDynamics.update), building the levels (.levels), the HQP (WorkingSetSolver.solve); and inside
+    the HQP, the time spent in daqp and in LAPACK (the cascade's factorisations), the rest being Python
+    and numpy around them (HQP_SPLIT)."""
 
     PARTS = {"pinocchio": (InverseDynamics, "update"), "levels": (InverseDynamics, "levels"),
              "hqp": (WorkingSetSolver, "solve")}
+    HQP_SPLIT = {"daqp": [(cascade.daqp, "solve")],
+                 "lapack": [(cascade.lapack, name) for name in ("dgeqp3", "dorgqr", "dgels", "dtrtrs")]}
 
     def __enter__(self) -> "StepParts":
         self.times = {name: [] for name in self.PARTS}
-        self._real = {name: getattr(cls, attr) for name, (cls, attr) in self.PARTS.items()}
+        self.inside = {name: 0.0 for name in self.HQP_SPLIT}   # seconds, summed over the run's HQP solves
+        self._in_hqp = False
+        self._real = {(owner, attr): getattr(owner, attr) for owner, attr in self._wrapped()}
         for name, (cls, attr) in self.PARTS.items():
-            setattr(cls, attr, self._timed(self._real[name], self.times[name]))
+            setattr(cls, attr, self._timed(self._real[cls, attr], self.times[name].append, name == "hqp"))
+        for name, calls in self.HQP_SPLIT.items():
+            for owner, attr in calls:
+                setattr(owner, attr, self._timed(self._real[owner, attr], self._adder(name)))
         return self
 
-    @staticmethod
-    def _timed(real, out: list):
+    def _wrapped(self):
+        return list(self.PARTS.values()) + [call for calls in self.HQP_SPLIT.values() for call in calls]
+
+    def _adder(self, name: str):
+        def add(seconds: float) -> None:
+            if self._in_hqp:   # only the solves of the control steps (not the start's balancing)
+                self.inside[name] += seconds
+        return add
+
+    def _timed(self, real, record, marks_hqp: bool = False):
         def timed(*args, **kwargs):
+            if marks_hqp:
+                self._in_hqp = True
             start = time.perf_counter()
-            result = real(*args, **kwargs)
-            out.append(time.perf_counter() - start)
-            return result
+            try:
+                return real(*args, **kwargs)
+            finally:
+                record(time.perf_counter() - start)
+                if marks_hqp:
+                    self._in_hqp = False
         return timed
 
     def __exit__(self, *exc) -> None:
-        for name, (cls, attr) in self.PARTS.items():
-            setattr(cls, attr, self._real[name])
+        for (owner, attr), real in self._real.items():
+            setattr(owner, attr, real)
 
     def medians_us(self) -> dict:
         return {name: float(np.median(t) * 1e6) for name, t in self.times.items()}
+
+    def hqp_split_mean_us(self) -> dict:
+        """Per step, on average: daqp, LAPACK, and the rest of the HQP's time."""
+        steps = len(self.times["hqp"])
+        split = {name: seconds / steps * 1e6 for name, seconds in self.inside.items()}
+        split["python_numpy"] = float(np.sum(self.times["hqp"])) / steps * 1e6 - sum(split.values())
+        return split
 
 
 def ours(robot, reference: ReferenceMotion, seconds: float) -> tuple[dict, float]:
@@ -94,11 +123,14 @@ def ours(robot, reference: ReferenceMotion, seconds: float) -> tuple[dict, float
     out["realtime_factor"] = float(motion.t[-1] / wall)
     out["hqp_failures"] = int(motion.hqp_failures)
     out["parts_median_us"] = parts.medians_us()
+    out["hqp_split_mean_us"] = parts.hqp_split_mean_us()
     return out, float(np.abs(motion.q[-1, 2] - motion.q[0, 2]))
 
 
 def parts_line(result: dict) -> str:
-    return "  parts (median us): " + ", ".join(f"{k} {v:.0f}" for k, v in result["parts_median_us"].items())
+    split = ", ".join(f"{k} {v:.0f}" for k, v in result["hqp_split_mean_us"].items())
+    return ("  parts (median us): " + ", ".join(f"{k} {v:.0f}" for k, v in result["parts_median_us"].items())
+            + f"\n  HQP per step (mean us): {split}")
 
 
 def tsid_standing(robot, steps: int) -> dict:
