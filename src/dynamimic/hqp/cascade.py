@@ -165,13 +165,14 @@ def _least_squares(C: np.ndarray, d: np.ndarray, damping: float = 0.0):
     dp = d[perm]
     if damping == 0.0 and rank == C.shape[0]:
         y = lapack.dtrtrs(R, dp, lower=0, trans=1)[0]
-    else:  # [Rᵀ; λ I], filled in place
+    else:  # [Rᵀ; λ I] (Rᵀ alone undamped) and [dp; 0], filled in place
         m = C.shape[0]
         rows = m + rank if damping > 0.0 else m
         L, rhs = np.zeros((rows, rank)), np.zeros(rows)
         L[:m] = R.T
-        L[:rank][_strictly_upper(rank)] = 0.0   # Rᵀ's upper part: R's reflector data
-        L.reshape(-1)[m * rank::rank + 1] = damping   # the λ I block: entries (m + i, i)
+        L[:rank][_strictly_upper(rank)] = 0.0   # Rᵀ's upper part holds R's reflector data
+        if damping > 0.0:
+            L.reshape(-1)[m * rank::rank + 1] = damping   # the λ I block: entries (m + i, i)
         rhs[:m] = dp
         y = lapack.dgels(L, rhs)[1][:rank]
     return Q[:, :rank] @ y, Q[:, rank:]
@@ -179,8 +180,10 @@ def _least_squares(C: np.ndarray, d: np.ndarray, damping: float = 0.0):
 
 @functools.lru_cache(maxsize=128)
 def _strictly_upper(k: int) -> np.ndarray:
-    """The mask of a k×k matrix's entries above the diagonal."""
-    return np.triu(np.ones((k, k), dtype=bool), 1)
+    """The mask of a k×k matrix's entries above the diagonal (read-only: shared)."""
+    mask = np.triu(np.ones((k, k), dtype=bool), 1)
+    mask.setflags(write=False)
+    return mask
 
 
 def _level_qp(space: _Subspace, level: Level, proxqp: bool = True, C: np.ndarray | None = None):

@@ -64,6 +64,7 @@ class Level:
         self._set_row_kinds(eq)
 
     def _check_bounds(self, m: int) -> None:
+        """lb <= ub, no NaN, no row that can never hold (lb = +inf or ub = −inf)."""
         if not (self.lb <= self.ub).all():
             if np.isnan(self.lb).any() or np.isnan(self.ub).any():
                 raise HqpInputError(f"{self._label}: lb or ub contains NaN")
