@@ -77,6 +77,37 @@ def test_a_held_crouch_rises_toward_the_robots_nominal_com_height(talos):
     np.testing.assert_allclose(held.q[:, 2], upright.q[:, 2], atol=1e-9)
 
 
+def test_a_held_wide_stance_rises_only_as_far_as_the_legs_reach(talos):
+    """Feet spread wide and knees bent: the COM lies well below the nominal height, but straight up
+    from these soles the legs reach only part of the way. The base rises by that part, and with the
+    soles where the pose has them, each hip stays within the reference posture's hip-to-ankle distance
+    of its ankle (recomputed here from the joints' placements)."""
+    reference, _ = swaying_reference(talos)
+    wide = reference.q.copy()
+    for side, sign in (("left", 1.0), ("right", -1.0)):
+        wide[:, talos.joint_q_index(f"leg_{side}_2_joint")] += sign * 0.3   # hip roll: the legs apart
+        wide[:, talos.joint_q_index(f"leg_{side}_6_joint")] -= sign * 0.3   # ankle roll: the soles flat
+        wide[:, talos.joint_q_index(f"leg_{side}_4_joint")] += 0.2
+    reference.q = wide
+    drop = com_above_soles(talos, talos.q_reference) - com_above_soles(talos, wide[0])
+    held = held_back(reference, [Hold(0.5, 2.0, 1.0)], talos)
+    k = int(np.searchsorted(reference.t, 1.5))
+    lift = held.q[k, 2] - wide[k, 2]
+    assert 0.005 < lift < drop - 0.01   # it rises, but less than the COM's drop
+
+    def hip_to_ankle(q):
+        data = talos.model.createData()
+        pin.forwardKinematics(talos.model, data, q)
+        joint = talos.model.getJointId
+        return [data.oMi[joint(f"leg_{side}_1_joint")].translation - data.oMi[joint(f"leg_{side}_6_joint")].translation
+                for side in ("left", "right")]
+
+    reach = [np.linalg.norm(d) for d in hip_to_ankle(talos.q_reference)]
+    raised = [np.linalg.norm(d + [0.0, 0.0, lift]) for d in hip_to_ankle(wide[0])]
+    assert max(r - length for r, length in zip(raised, reach)) == pytest.approx(0.0, abs=1e-9)   # one leg at its reach
+    assert all(r <= length + 1e-9 for r, length in zip(raised, reach))
+
+
 def test_holds_grow_where_the_runs_keep_failing(talos):
     reference, _ = swaying_reference(talos, 6.0)
     reference.contact[(reference.t > 2.0) & (reference.t < 2.4), 1] = True

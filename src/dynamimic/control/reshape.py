@@ -10,8 +10,8 @@ demanding and runs the whole motion again, until it completes:
 
 * a hold is a span [start, end] over which q*(t) is pulled toward the reference's pose at `start` by
   a share (FIRST_SHARE at first, then 1: the pose is held), raised toward the robot's nominal COM
-  height, blended in and out over RAMP s (minimum jerk), and over which no sole lifts off (the swings
-  that start in it are dropped; landings stay);
+  height as far as the legs reach, blended in and out over RAMP s (minimum jerk), and over which no
+  sole lifts off (the swings that start in it are dropped; landings stay);
 * `start` is the last instant at least LEAD s before the failure at which every sole is down in the
   reference: the held pose is a double-support one, which the robot went through upright;
 * a fall inside a hold, or within RAMP + AFTER after it, strengthens that hold: its share rises to
@@ -71,14 +71,17 @@ def held_back(reference: ReferenceMotion, holds: list[Hold], robot: RobotModel) 
     """The reference with q* pulled toward each hold's start pose (on the configuration manifold:
     pinocchio.interpolate) and the lift-offs inside each hold removed. A held pose also rises toward
     the robot's reference posture's COM height above its soles: the base goes up by as much as the
-    pose's COM lies below it, by the same share (the height task straightens the legs as far as the
-    stance lets them; the bent knees of 05_09's lunges sank at their torque limits, held or not)."""
+    pose's COM lies below it, by the same share (the bent knees of 05_09's lunges sank at their torque
+    limits, held or not), but no further than the legs reach (rise_within_reach): a wide, long or
+    crossed stance cannot stand as tall, and a height out of reach straightened a knee onto its limit,
+    from where the COM slid out of the support (05_12 at 5.0-5.7 s: the right knee at 0 rad, the left
+    hip roll at its limit, the COM 23 cm sideways)."""
     q, contact = reference.q.copy(), reference.contact.copy()
     t = reference.t - reference.t[0]
     nominal = com_above_soles(robot, robot.q_reference)
     for hold in holds:
         anchor = reference.q[min(int(np.searchsorted(t, hold.start)), len(t) - 1)]
-        lift = max(0.0, nominal - com_above_soles(robot, anchor))
+        lift = max(0.0, min(nominal - com_above_soles(robot, anchor), rise_within_reach(robot, anchor)))
         weight = hold.share * _rise((t - hold.start) / RAMP) * (1.0 - _rise((t - hold.end) / RAMP))
         for k in np.flatnonzero(weight > 0.0):
             q[k] = pin.interpolate(robot.model, reference.q[k], anchor, weight[k])
@@ -93,6 +96,38 @@ def com_above_soles(robot: RobotModel, q: np.ndarray) -> float:
     com = pin.centerOfMass(robot.model, data, q)
     pin.updateFramePlacements(robot.model, data)
     return float(com[2] - min(data.oMf[robot.frame_id(c.frame)].translation[2] for c in robot.contacts))
+
+
+def rise_within_reach(robot: RobotModel, q: np.ndarray) -> float:
+    """How far the base of configuration q can rise, the soles staying where they are, before a leg is
+    more extended than in the robot's reference posture: each leg's hip (the first joint below the
+    base on the way to its sole) within that posture's hip-to-ankle distance of its ankle (the sole's
+    joint). Negative where a leg already is more extended."""
+    chains = _leg_chains(robot)
+    reach = [np.linalg.norm(hip - ankle) for hip, ankle in _joint_positions(robot, robot.q_reference, chains)]
+    rise = np.inf
+    for length, (hip, ankle) in zip(reach, _joint_positions(robot, q, chains)):
+        d = hip - ankle
+        rise = min(rise, float(np.sqrt(max(length ** 2 - d[0] ** 2 - d[1] ** 2, 0.0)) - d[2]))
+    return rise
+
+
+def _leg_chains(robot: RobotModel) -> list[tuple[int, int]]:
+    """(hip, ankle) joint ids per sole: the first joint below the free flyer, and the sole's own."""
+    model = robot.model
+    chains = []
+    for contact in robot.contacts:
+        ankle = joint = model.frames[robot.frame_id(contact.frame)].parentJoint
+        while model.parents[joint] > 1:   # joint 0 is the universe, 1 the free flyer
+            joint = model.parents[joint]
+        chains.append((joint, ankle))
+    return chains
+
+
+def _joint_positions(robot: RobotModel, q: np.ndarray, chains: list[tuple[int, int]]):
+    data = robot.model.createData()
+    pin.forwardKinematics(robot.model, data, q)
+    return [(data.oMi[hip].translation.copy(), data.oMi[ankle].translation.copy()) for hip, ankle in chains]
 
 
 def _rise(u: np.ndarray) -> np.ndarray:
