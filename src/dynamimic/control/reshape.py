@@ -115,13 +115,8 @@ def rise_within_reach(robot: RobotModel, q: np.ndarray) -> float:
 def _leg_chains(robot: RobotModel) -> list[tuple[int, int]]:
     """(hip, ankle) joint ids per sole: the first joint below the free flyer, and the sole's own."""
     model = robot.model
-    chains = []
-    for contact in robot.contacts:
-        ankle = joint = model.frames[robot.frame_id(contact.frame)].parentJoint
-        while model.parents[joint] > 1:   # joint 0 is the universe, 1 the free flyer
-            joint = model.parents[joint]
-        chains.append((joint, ankle))
-    return chains
+    ankles = [model.frames[robot.frame_id(contact.frame)].parentJoint for contact in robot.contacts]
+    return [(model.supports[ankle][2], ankle) for ankle in ankles]   # supports: universe, free flyer, ...
 
 
 def _joint_positions(robot: RobotModel, q: np.ndarray, chains: list[tuple[int, int]]):
