@@ -246,7 +246,7 @@ def test_damped_level_is_damped_least_squares_in_the_free_space():
 
 
 def test_a_level_where_both_qp_solvers_fail_is_held_and_the_levels_below_still_solve(monkeypatch):
-    """Where daqp and ProxQP both give up on a level, the answer keeps the levels above, does not
+    """Where daqp and PIQP both give up on a level, the answer keeps the levels above, does not
     worsen that level from where they left it, still solves the levels below, and says which failed."""
     from dynamimic.hqp import cascade
 
@@ -265,6 +265,28 @@ def test_a_level_where_both_qp_solvers_fail_is_held_and_the_levels_below_still_s
     assert np.linalg.norm(sol.slacks[0]) < 1e-9
     assert np.linalg.norm(sol.slacks[1]) <= np.linalg.norm(forced.violation(x_top)) + 1e-9
     assert np.linalg.norm(sol.slacks[2]) < 1e-7      # 12 variables: room for the level below (QP ε 1e-8)
+
+
+def test_the_interior_point_fallback_solves_a_degenerate_vertex_the_same_every_time():
+    """The last resort on a level where daqp fails: the (z, w) QP with a semidefinite cost, at a vertex
+    where 8 held rows of rank 3 are active. It reaches the reference cascade's slack, keeps the held rows,
+    and gives the same bits on every call (ProxQP, its predecessor, did not)."""
+    from dynamimic.hqp import cascade
+
+    rng = np.random.default_rng(3)
+    r, m = 6, 4
+    Ah = rng.standard_normal((8, 3)) @ rng.standard_normal((3, r))   # 8 rows, rank 3, all active at z = 0
+    C, d = Ah[:m], rng.uniform(0.5, 1.5, m)   # asks A_h z > 0 of held rows that say <= 0
+    H = np.diag(np.r_[np.zeros(r), np.ones(m)])
+    A = np.block([[C, -np.eye(m)], [Ah, np.zeros((8, m))]])
+    lo, hi = np.r_[d, np.full(8, -1e30)], np.r_[d, np.zeros(8)]
+    answers = [cascade._interior_point(H, A, lo, hi) for _ in range(5)]
+    assert all(y is not None and np.array_equal(y, answers[0]) for y in answers)
+    z, w = answers[0][:r], answers[0][r:]
+    assert (Ah @ z <= 1e-7).all() and np.allclose(C @ z - w, d, atol=1e-7)
+    ref = solve_reference([Level(Ah, np.full(8, -np.inf), np.zeros(8), "held"), Level.equality(C, d, "level")], r)
+    assert np.linalg.norm(ref.slacks[1]) == pytest.approx(np.linalg.norm(d), rel=1e-6)   # C z = 0 at best
+    assert np.linalg.norm(w) == pytest.approx(np.linalg.norm(d), rel=1e-6)
 
 
 def test_a_level_known_feasible_is_met_exactly_where_the_slack_qp_is_biased():

@@ -16,8 +16,8 @@ Where both QP solvers fail on a level, it is held where the levels above left it
 on (status "solver_failure", failed_level: the first such level).
 
 Exactness: the QP stages carry a proximal term ε‖z‖² (slacks have unit weight) with ε = 1e-8, raised
-to 1e-6 then 1e-4, then retried with daqp's primal tolerance at 1e-6, and finally handed to ProxQP,
-only when daqp fails on a degenerate level. Slack norms agree with the exact cascade to about 1e-7 of
+to 1e-6 then 1e-4, then retried with daqp's primal tolerance at 1e-6, and finally handed to PIQP's
+interior point method, only when daqp fails on a degenerate level. Slack norms agree with the exact cascade to about 1e-7 of
 the problem's scale (the tests hold 1e-4 relative, for the raised-ε cases). Rank decisions keep the pivoted R's diagonal above 1e-9 · max(1, |R_00|).
 """
 
@@ -27,7 +27,7 @@ import functools
 
 import daqp
 import numpy as np
-import proxsuite
+import piqp
 from scipy.linalg import lapack
 
 from .levels import FEASIBILITY_TOL, Level, Solution, check_levels, make_solution
@@ -37,12 +37,13 @@ _EPS_LADDER = (_EPS_Z, 1e-6, 1e-4)  # retried on a solver failure
 # (ε, daqp's primal tolerance) for the slack QP of a level: the ε ladder, then a looser tolerance inside
 # daqp (the answer is still checked to 1e-7 by _within). At a degenerate vertex (05_02's single-support
 # posture level: 12 force bounds active on 10 free variables, of rank 9) daqp reports the QP infeasible
-# whatever ε; the looser tolerance solved 22 of 40 such captured QPs, where the rest fall to ProxQP.
+# whatever ε; the looser tolerance solved 22 of 40 such captured QPs, where the rest fall to PIQP.
 _QP_LADDER = tuple((eps, 1e-10) for eps in _EPS_LADDER) + ((_EPS_Z, 1e-6),)
 _RANK_TOL = 1e-9
 _BIG = 1e30
-_FALLBACK = 100  # exit code marking a level solved by the ProxQP fallback
-_PROXQP_MAX_ITER = 1000  # bounds the time of a fallback (a hard case took minutes at 1e5)
+_FALLBACK = 100  # exit code marking a level solved by a fallback (w eliminated, or PIQP)
+_PIQP_EPS = 1e-9   # absolute; 1e-7 solved fewer of the captured fallback QPs, and took longer
+_PIQP_MAX_ITER = 250  # the captured fallback QPs took at most ~100 iterations (142 ms)
 
 
 class _Subspace:
@@ -186,9 +187,9 @@ def _strictly_upper(k: int) -> np.ndarray:
     return mask
 
 
-def _level_qp(space: _Subspace, level: Level, proxqp: bool = True, C: np.ndarray | None = None):
+def _level_qp(space: _Subspace, level: Level, fallback: bool = True, C: np.ndarray | None = None):
     """QP in (z, w) for one level: min ½‖w‖² + ½ε‖z‖² s.t. lb <= A x − w <= ub, held rows (daqp, then
-    ProxQP where `proxqp`); C: the level's rows on z where the caller has them.
+    PIQP where `fallback`); C: the level's rows on z where the caller has them.
 
     One row per level row with w free in sign: at the optimum w is the signed distance of A x to
     [lb, ub], so ‖w‖ is the level's violation norm (eq. 12-14) and an equality row is simply lb == ub.
@@ -220,16 +221,36 @@ def _level_qp(space: _Subspace, level: Level, proxqp: bool = True, C: np.ndarray
         z = _equality_level_qp(space, level, C, Ax0)
         if z is not None:
             return z, _FALLBACK
-    if not proxqp:
+    if not fallback:
         return None, exitflag
-    # Last resort on a degenerate level: ProxQP, whose proximal method takes the semidefinite cost and
-    # dependent rows as they are (counted in Solution.info["fallbacks"]).
     z_diagonal[:] = 0.0
-    res = proxsuite.proxqp.dense.solve(H, np.zeros(r + m), None, None, Aqp, lo, hi,
-                                       eps_abs=1e-10, eps_rel=0.0, max_iter=_PROXQP_MAX_ITER)
-    if res.info.status == proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED and _within(Aqp @ res.x, lo, hi):
-        return res.x[:r], _FALLBACK
-    return None, exitflag
+    y = _interior_point(H, Aqp, lo, hi)
+    return (None, exitflag) if y is None else (y[:r], _FALLBACK)
+
+
+def _interior_point(H: np.ndarray, A: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray | None:
+    """min ½ yᵀH y s.t. lo <= A y <= hi by PIQP's proximal interior point, the last resort on a degenerate
+    level (counted in Solution.info["fallbacks"]); None where it fails or its answer breaks a row.
+
+    An interior point method does not walk the vertices, so the dependent active rows of a degenerate
+    vertex and the semidefinite cost (ε = 0 here) do not stall it. PIQP replaced ProxQP here. Of the 106
+    fallback QPs captured on 05_02 and 05_12, ProxQP solved 11 and PIQP those 11 (objectives within 3e-9
+    relative) and 41 more, in 5-10 ms (median, at most 0.1 s), where ProxQP spent 101 s of a 454 s run
+    of 05_02 running to its iteration limit. And ProxQP's answers differ from call to call on identical
+    input, which made whole runs of a clip differ from process to process.
+    """
+    eq = lo == hi
+    solver = piqp.DenseSolver()
+    solver.settings.eps_abs, solver.settings.eps_rel = _PIQP_EPS, 0.0
+    solver.settings.max_iter = _PIQP_MAX_ITER
+    ineq = ~eq
+    solver.setup(np.asfortranarray(H), np.zeros(H.shape[0]), np.asfortranarray(A[eq]), lo[eq],
+                 np.asfortranarray(A[ineq]), np.where(lo[ineq] <= -_BIG, -np.inf, lo[ineq]),
+                 np.where(hi[ineq] >= _BIG, np.inf, hi[ineq]))
+    if solver.solve() != piqp.PIQP_SOLVED:
+        return None
+    y = solver.result.x.copy()
+    return y if _within(A @ y, lo, hi) else None
 
 
 def _constrained_point(space: _Subspace, level: Level):
@@ -269,10 +290,10 @@ def _equality_level_qp(space: _Subspace, level: Level, C: np.ndarray, Ax0: np.nd
     return None
 
 
-def solve(levels: list[Level], n: int | None = None, proxqp: bool = True) -> Solution:
-    """The cascade (module docstring). `proxqp=False` leaves out the ProxQP fallback: a level where
-    daqp fails is then a solver failure at once (WorkingSetSolver first tries its screened rows so, as a
-    ProxQP solve that runs to its iteration limit costs 0.5-0.8 s where daqp on all rows takes 20 ms)."""
+def solve(levels: list[Level], n: int | None = None, fallback: bool = True) -> Solution:
+    """The cascade (module docstring). `fallback=False` leaves out the PIQP fallback: a level where
+    daqp fails is then a solver failure at once (WorkingSetSolver first tries its screened rows so: a
+    PIQP solve costs 10-140 ms, where daqp on all rows often succeeds in a few ms)."""
     n = check_levels(levels, n)
     space = _Subspace(n)
     qp_solves = fallbacks = 0
@@ -312,13 +333,13 @@ def solve(levels: list[Level], n: int | None = None, proxqp: bool = True) -> Sol
         # below); the slack QP where that fails, and for every other level.
         z = _constrained_point(space, level) if level.feasible else None
         if z is None:
-            z, exitflag = _level_qp(space, level, proxqp, C)
+            z, exitflag = _level_qp(space, level, fallback, C)
             fallbacks += exitflag == _FALLBACK
         qp_solves += 1
         if z is None:
             # The level stays where the levels above left it (its rows held there, so that no lower
             # level worsens it), and the cascade goes on: the levels below still get their optimum.
-            failure = failure or (k, f"daqp (exit flag {exitflag}) and ProxQP both failed at level {k}")
+            failure = failure or (k, f"daqp (exit flag {exitflag}) and PIQP both failed at level {k}")
             space.hold_inequalities(level.A[~eq], level.lb[~eq], level.ub[~eq])
             space.fix_rows(level.A[eq])
             continue

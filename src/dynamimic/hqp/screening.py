@@ -37,9 +37,9 @@ class WorkingSetSolver:
             for k in screened:
                 if not keeps[k].all():
                     sub[k] = levels[k].subset(keeps[k])
-            sol = solve(sub, n, proxqp=False)
+            sol = solve(sub, n, fallback=False)
             if not sol.ok:
-                # Without screening, and with the ProxQP fallback: the answer is then the full hierarchy's up
+                # Without screening, and with the PIQP fallback: the answer is then the full hierarchy's up
                 # to the failed level (the screened one's may break a row it left out), and daqp often
                 # solves on all rows what it called infeasible on the screened ones (05_12 at 3.7 s).
                 sol = solve(levels, n)
