@@ -42,8 +42,13 @@ _QP_LADDER = tuple((eps, 1e-10) for eps in _EPS_LADDER) + ((_EPS_Z, 1e-6),)
 _RANK_TOL = 1e-9
 _BIG = 1e30
 _FALLBACK = 100  # exit code marking a level solved by a fallback (w eliminated, or PIQP)
-_PIQP_EPS = 1e-9   # absolute; 1e-7 solved fewer of the captured fallback QPs, and took longer
-_PIQP_MAX_ITER = 250  # the captured fallback QPs took at most ~100 iterations (142 ms)
+# PIQP on the 106 fallback QPs captured on 05_02 and 05_12 (the ProxQP fallback's inputs): with its
+# defaults (eps_abs 1e-9 here) it solved 52; infeasibility tolerances of 1e-12 instead of 1e-8 stop it
+# calling these feasible QPs (z = 0 meets every held row) infeasible, and without the duality-gap test
+# it ends once primal and dual residuals are below 1e-8: 85 solved, objectives within 1e-6 relative of
+# PIQP's at 1e-10 with the gap test, and within 3.2e-9 of ProxQP's on the 11 that ProxQP solved.
+_PIQP_SETTINGS = {"eps_abs": 1e-8, "eps_rel": 0.0, "eps_primal_inf": 1e-12, "eps_dual_inf": 1e-12,
+                  "check_duality_gap": False, "max_iter": 250}
 
 
 class _Subspace:
@@ -233,16 +238,15 @@ def _interior_point(H: np.ndarray, A: np.ndarray, lo: np.ndarray, hi: np.ndarray
     level (counted in Solution.info["fallbacks"]); None where it fails or its answer breaks a row.
 
     An interior point method does not walk the vertices, so the dependent active rows of a degenerate
-    vertex and the semidefinite cost (ε = 0 here) do not stall it. PIQP replaced ProxQP here. Of the 106
-    fallback QPs captured on 05_02 and 05_12, ProxQP solved 11 and PIQP those 11 (objectives within 3e-9
-    relative) and 41 more, in 5-10 ms (median, at most 0.1 s), where ProxQP spent 101 s of a 454 s run
-    of 05_02 running to its iteration limit. And ProxQP's answers differ from call to call on identical
-    input, which made whole runs of a clip differ from process to process.
+    vertex and the semidefinite cost (ε = 0 here) do not stall it. PIQP replaced ProxQP here: ProxQP
+    solved 11 of the 106 captured fallback QPs (_PIQP_SETTINGS), spent 101 s of a 454 s run of 05_02
+    running to its iteration limit, and its answers differ from call to call on identical input, which
+    made whole runs of a clip differ from process to process.
     """
     eq = lo == hi
     solver = piqp.DenseSolver()
-    solver.settings.eps_abs, solver.settings.eps_rel = _PIQP_EPS, 0.0
-    solver.settings.max_iter = _PIQP_MAX_ITER
+    for name, value in _PIQP_SETTINGS.items():
+        setattr(solver.settings, name, value)
     ineq = ~eq
     solver.setup(np.asfortranarray(H), np.zeros(H.shape[0]), np.asfortranarray(A[eq]), lo[eq],
                  np.asfortranarray(A[ineq]), np.where(lo[ineq] <= -_BIG, -np.inf, lo[ineq]),
