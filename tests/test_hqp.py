@@ -280,7 +280,7 @@ def test_the_interior_point_fallback_solves_a_degenerate_vertex_the_same_every_t
     H = np.diag(np.r_[np.zeros(r), np.ones(m)])
     A = np.block([[C, -np.eye(m)], [Ah, np.zeros((8, m))]])
     lo, hi = np.r_[d, np.full(8, -1e30)], np.r_[d, np.zeros(8)]
-    answers = [cascade._interior_point(H, A, lo, hi) for _ in range(5)]
+    answers = [cascade._interior_point(H, A, lo, hi) for _ in range(50)]   # ProxQP: 2 answers in 50
     assert all(y is not None and np.array_equal(y, answers[0]) for y in answers)
     z, w = answers[0][:r], answers[0][r:]
     assert (Ah @ z <= 1e-7).all() and np.allclose(C @ z - w, d, atol=1e-7)
