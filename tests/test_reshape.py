@@ -174,3 +174,16 @@ def test_runs_that_keep_falling_end_in_an_error_that_names_the_holds(talos, monk
     FailingSteps(monkeypatch, lambda idyn, t: t >= 0.5)
     with pytest.raises(DivergenceError, match=r"at t = 0\.500 s .* held back over \[0\.00, 1\.00\] s \(share 1\)"):
         run_reshaped(talos, reference, lambda trajectory: default_stack(talos, trajectory))
+
+
+def test_the_run_limit_ends_the_reshaping_and_the_error_says_so(talos, monkeypatch):
+    """With max_runs = 2, runs that keep falling stop after the second, whose error says that the limit
+    (not the holds) ended it; the scenario's dynamics.max_runs and `run --max-runs` set it."""
+    reference, _ = swaying_reference(talos, 1.0)
+    reference.contact[:] = True
+    FailingSteps(monkeypatch, lambda idyn, t: t >= 0.5)
+    messages = []
+    with pytest.raises(DivergenceError, match=r"2 run\(s\), the most allowed \(max_runs\)") as error:
+        run_reshaped(talos, reference, lambda trajectory: default_stack(talos, trajectory), max_runs=2,
+                     notify=messages.append)
+    assert len(messages) == 1 and "the earlier runs: at t = 0.500 s" in str(error.value)

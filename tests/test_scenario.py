@@ -65,6 +65,7 @@ INVALID = [
     ("not a foot", "edits:\n  - task: slide\n    name: s\n    foot: arm_left_7_link\n    window: [1, 2]\n"
                    "    priority: 20\n", 5, "edits[0].foot", "not a sole"),
     ("bad type", "dynamics:\n  dt: fast\n", 3, "dynamics.dt", "valid number"),
+    ("no runs", "dynamics:\n  max_runs: 0\n", 3, "dynamics.max_runs", "greater than 0"),
 ]
 
 
@@ -88,6 +89,25 @@ def test_missing_mocap_and_broken_yaml(demo_folder, tmp_path, capsys):
     assert main(["run", str(path), "-o", str(tmp_path / "o")]) == 2
     assert "not valid YAML" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+def test_the_run_limit_reaches_the_reshaping_from_the_file_and_the_command_line(demo_folder, tmp_path, monkeypatch):
+    """dynamics.max_runs (a scenario file) and --max-runs (run --mocap) are the reshaping's max_runs."""
+    from dynamimic.scenario import run as scenario_run
+
+    seen = []
+
+    def stop_at_once(*args, max_runs, **kwargs):
+        seen.append(max_runs)
+        raise KeyboardInterrupt   # nothing to simulate for this check
+
+    monkeypatch.setattr(scenario_run, "run_reshaped", stop_at_once)
+    path = write(demo_folder, "runs.yaml", "mocap: demo_dance.bvh\ndynamics:\n  max_runs: 9\n")
+    for argv in (["run", str(path)], ["run", "--mocap", str(demo_folder / "demo_dance.bvh"), "--max-runs", "3"],
+                 ["run", "--mocap", str(demo_folder / "demo_dance.bvh")]):
+        with pytest.raises(KeyboardInterrupt):
+            main(argv + ["-o", str(tmp_path / "o")])
+    assert seen == [9, 3, 6] and not (tmp_path / "o").exists()
 
 
 # ----- the documented scenarios run -----

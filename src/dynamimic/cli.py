@@ -73,7 +73,8 @@ def _scenario_from_options(args):
                     retarget=RetargetSpec(bvh_scale=args.bvh_scale),
                     dynamics=DynamicsSpec(dt=args.dt, friction=not args.no_friction,
                                           torque_limits=not args.no_torque_limits,
-                                          joint_limits=not args.no_joint_limits, feedforward=args.feedforward),
+                                          joint_limits=not args.no_joint_limits, feedforward=args.feedforward,
+                                          **({} if args.max_runs is None else {"max_runs": args.max_runs})),
                     stack=StackSpec(posture=PostureSpec(kp=args.posture_kp)))
     return LoadedScenario(spec, Path(f"--mocap {clip.name}"), {})
 
@@ -185,6 +186,12 @@ def cmd_analyze(args) -> None:
     print(f"wrote {folder / 'analysis.json'} and {', '.join(str(p) for p in written)}")
 
 
+def _positive_int(text: str) -> int:
+    if not text.isdigit() or int(text) < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number of at least 1, got {text!r}")
+    return int(text)
+
+
 def _dynamics_arguments(p) -> None:
     p.add_argument("--robot", default="talos")
     p.add_argument("--dt", type=float, default=1e-3, help="control period, s (default 0.001)")
@@ -195,6 +202,9 @@ def _dynamics_arguments(p) -> None:
     p.add_argument("--no-friction", action="store_true", help="leave tangential forces free, as the paper")
     p.add_argument("--no-torque-limits", action="store_true")
     p.add_argument("--no-joint-limits", action="store_true", help="no position/velocity limits on q̈")
+    p.add_argument("--max-runs", type=_positive_int, default=None,
+                   help="with --mocap: the reshaping's runs at most, each from t = 0, before a fall is the answer "
+                        "(a scenario file's dynamics.max_runs, whose default it keeps)")
 
 
 def build_parser() -> argparse.ArgumentParser:

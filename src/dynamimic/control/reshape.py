@@ -194,6 +194,8 @@ def run_reshaped(robot: RobotModel, reference: ReferenceMotion, build_stack: Cal
             grown = strengthened(holds, e.t, trajectory.reference)
             if len(stops) >= max_runs or grown == holds:
                 held = f"; the motion was held back over {_spans(holds)}" if holds else ""
+                if grown != holds:   # the holds could still grow: say that the run limit ended it
+                    held += f"; {max_runs} run(s), the most allowed (max_runs)"
                 earlier = f" (the earlier runs: {'; '.join(stops[:-1])})" if len(stops) > 1 else ""
                 raise DivergenceError(e.t, f"{e}{held}{earlier}") from None
             holds = grown

@@ -91,7 +91,7 @@ def execute(loaded: LoadedScenario, duration: float | None = None, progress: boo
     duration = duration if duration is not None else spec.dynamics.duration
     notify = (lambda message: print(message, file=sys.stderr, flush=True)) if progress else None
     baseline = run_reshaped(robot, reference_motion, lambda trajectory: base_stack(spec, robot, trajectory),
-                            options, duration, progress, notify=notify)
+                            options, duration, progress, max_runs=spec.dynamics.max_runs, notify=notify)
     if not spec.edits:
         return ScenarioRun(loaded, robot, reference, report, baseline.motion, None, [], baseline)
     edits = [_resolve(loaded, i, edit, robot, reference, baseline.motion, options) for i, edit in enumerate(spec.edits)]
@@ -106,7 +106,7 @@ def execute(loaded: LoadedScenario, duration: float | None = None, progress: boo
 
     # The edited run starts from the baseline's holds (and may add its own).
     edited = run_reshaped(robot, reference_motion, edited_stack, options, duration, progress, baseline.holds,
-                          notify=notify)
+                          max_runs=spec.dynamics.max_runs, notify=notify)
     return ScenarioRun(loaded, robot, reference, report, edited.motion, baseline.motion, edits, edited, baseline)
 
 

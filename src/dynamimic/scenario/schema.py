@@ -15,9 +15,10 @@ from pathlib import Path
 from typing import Annotated, Literal, Union
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, PositiveFloat, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, PositiveFloat, PositiveInt, ValidationError, model_validator
 
 from ..control.edits import AXES
+from ..control.reshape import MAX_RUNS
 from ..errors import InputError
 
 Axis = Literal["x", "y", "z", "roll", "pitch", "yaw"]
@@ -39,6 +40,7 @@ class DynamicsSpec(_Strict):
     torque_limits: bool = True
     joint_limits: bool = True
     feedforward: bool = False
+    max_runs: PositiveInt = MAX_RUNS   # reshaping: runs at most, each from t = 0
 
 
 class GroupSpec(_Strict):
