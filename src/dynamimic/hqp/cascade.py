@@ -17,8 +17,9 @@ on (status "solver_failure", failed_level: the first such level).
 
 Exactness: the QP stages carry a proximal term ε‖z‖² (slacks have unit weight) with ε = 1e-8, raised
 to 1e-6 then 1e-4, then retried with daqp's primal tolerance at 1e-6, and finally handed to PIQP's
-interior point method, only when daqp fails on a degenerate level. Slack norms agree with the exact cascade to about 1e-7 of
-the problem's scale (the tests hold 1e-4 relative, for the raised-ε cases). Rank decisions keep the pivoted R's diagonal above 1e-9 · max(1, |R_00|).
+interior point method, only when daqp fails on a degenerate level. Slack norms agree with the exact
+cascade to about 1e-7 of the problem's scale (the tests hold 1e-4 relative, for the raised-ε cases).
+Rank decisions keep the pivoted R's diagonal above 1e-9 · max(1, |R_00|).
 """
 
 from __future__ import annotations
@@ -243,10 +244,10 @@ def _interior_point(H: np.ndarray, A: np.ndarray, lo: np.ndarray, hi: np.ndarray
     running to its iteration limit, and its answers differ from call to call on identical input, which
     made whole runs of a clip differ from process to process.
     """
-    eq = lo == hi
     solver = piqp.DenseSolver()
     for name, value in _PIQP_SETTINGS.items():
         setattr(solver.settings, name, value)
+    eq = lo == hi
     ineq = ~eq
     solver.setup(np.asfortranarray(H), np.zeros(H.shape[0]), np.asfortranarray(A[eq]), lo[eq],
                  np.asfortranarray(A[ineq]), np.where(lo[ineq] <= -_BIG, -np.inf, lo[ineq]),
@@ -297,7 +298,7 @@ def _equality_level_qp(space: _Subspace, level: Level, C: np.ndarray, Ax0: np.nd
 def solve(levels: list[Level], n: int | None = None, fallback: bool = True) -> Solution:
     """The cascade (module docstring). `fallback=False` leaves out the PIQP fallback: a level where
     daqp fails is then a solver failure at once (WorkingSetSolver first tries its screened rows so: a
-    PIQP solve costs 10-140 ms, where daqp on all rows often succeeds in a few ms)."""
+    PIQP solve costs 5-90 ms, where daqp on all rows often succeeds in a few ms)."""
     n = check_levels(levels, n)
     space = _Subspace(n)
     qp_solves = fallbacks = 0
