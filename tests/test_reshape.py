@@ -178,7 +178,7 @@ def test_runs_that_keep_falling_end_in_an_error_that_names_the_holds(talos, monk
 
 def test_the_run_limit_ends_the_reshaping_and_the_error_says_so(talos, monkeypatch):
     """With max_runs = 2, runs that keep falling stop after the second, whose error says that the limit
-    (not the holds) ended it; the scenario's dynamics.max_runs and `run --max-runs` set it."""
+    (not the holds, which could still grow) ended it."""
     reference, _ = swaying_reference(talos, 1.0)
     reference.contact[:] = True
     FailingSteps(monkeypatch, lambda idyn, t: t >= 0.5)

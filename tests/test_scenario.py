@@ -93,6 +93,7 @@ def test_missing_mocap_and_broken_yaml(demo_folder, tmp_path, capsys):
 
 def test_the_run_limit_reaches_the_reshaping_from_the_file_and_the_command_line(demo_folder, tmp_path, monkeypatch):
     """dynamics.max_runs (a scenario file) and --max-runs (run --mocap) are the reshaping's max_runs."""
+    from dynamimic.control.reshape import MAX_RUNS
     from dynamimic.scenario import run as scenario_run
 
     seen = []
@@ -107,7 +108,7 @@ def test_the_run_limit_reaches_the_reshaping_from_the_file_and_the_command_line(
                  ["run", "--mocap", str(demo_folder / "demo_dance.bvh")]):
         with pytest.raises(KeyboardInterrupt):
             main(argv + ["-o", str(tmp_path / "o")])
-    assert seen == [9, 3, 6] and not (tmp_path / "o").exists()
+    assert seen == [9, 3, MAX_RUNS] and not (tmp_path / "o").exists()
 
 
 # ----- the documented scenarios run -----
