@@ -61,7 +61,8 @@ class StepParts:
     PARTS = {"pinocchio": (InverseDynamics, "update"), "levels": (InverseDynamics, "levels"),
              "hqp": (WorkingSetSolver, "solve")}
     HQP_SPLIT = {"daqp": [(cascade.daqp, "solve")],
-                 "lapack": [(cascade.lapack, name) for name in ("dgeqp3", "dorgqr", "dgels", "dtrtrs")]}
+                 "lapack": [(cascade.lapack, name) for name in ("dgeqp3", "dorgqr", "dormqr", "dgels", "dtrtrs",
+                                                                "dpotrf", "dpotrs")] + [(cascade.blas, "dtrsm")]}
 
     def __enter__(self) -> "StepParts":
         self.times = {name: [] for name in self.PARTS}

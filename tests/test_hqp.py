@@ -245,6 +245,35 @@ def test_damped_level_is_damped_least_squares_in_the_free_space():
     assert np.linalg.norm(sol.x) < 0.1 * np.linalg.norm(exact.x)   # the near-singular direction is not bought
 
 
+def test_a_many_row_damped_level_under_held_rows_is_the_damped_qp(monkeypatch):
+    """A damped equality level of many rows (a posture) whose damped least-squares answer breaks a held
+    row: the cascade solves min ‖A x − b‖² + λ²‖x‖² over the held rows (x0 = 0, where the satisfied top
+    level left it) as a least-distance problem; the answer is that QP's, solved here by ProxQP, and
+    the same as the (z, w) form's."""
+    import proxsuite
+    from dynamimic.hqp import cascade
+
+    rng = np.random.default_rng(11)
+    n, m, lam = 30, 20, 0.1
+    top = Level(rng.standard_normal((8, n)), np.full(8, -np.inf), np.ones(8), "held")   # 0 satisfies it
+    A, b = rng.standard_normal((m, n)), 3.0 * rng.standard_normal(m)
+    free = np.linalg.solve(A.T @ A + lam**2 * np.eye(n), A.T @ b)
+    assert (top.A @ free > 1.0 + 1e-3).any()   # the unconstrained answer breaks held rows: a QP is needed
+    levels = [top, Level.equality(A, b, "posture", damping=lam)]
+    calls = []
+    real = cascade._damped_equality_qp
+    monkeypatch.setattr(cascade, "_damped_equality_qp", lambda *a: calls.append(1) or real(*a))
+    sol = solve(levels, n)
+    assert calls and sol.ok
+    qp = proxsuite.proxqp.dense.QP(n, 0, 8)
+    qp.settings.eps_abs = 1e-12
+    qp.init(A.T @ A + lam**2 * np.eye(n), -A.T @ b, None, None, top.A, np.full(8, -1e20), np.ones(8))
+    qp.solve()
+    assert np.abs(sol.x - qp.results.x).max() < 1e-7 * (1 + np.abs(qp.results.x).max())
+    monkeypatch.setattr(cascade, "_damped_equality_qp", lambda *a: None)   # the (z, w) form instead
+    assert np.abs(solve(levels, n).x - sol.x).max() < 1e-7 * (1 + np.abs(sol.x).max())
+
+
 def test_a_level_where_both_qp_solvers_fail_is_held_and_the_levels_below_still_solve(monkeypatch):
     """Where daqp and PIQP both give up on a level, the answer keeps the levels above, does not
     worsen that level from where they left it, still solves the levels below, and says which failed."""

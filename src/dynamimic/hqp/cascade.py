@@ -8,7 +8,8 @@ orthonormal columns) intersected with the held inequality rows. Each level is th
 * inequality level already satisfied at x0: nothing to solve, its rows join the held inequalities;
 * otherwise a QP in (z, w) with daqp (w the violations of this level's rows), then equality rows and
   violated inequality rows (whose optimal values are unique) are fixed through the nullspace, and the
-  satisfied inequality rows join the held set.
+  satisfied inequality rows join the held set. A damped equality level with many rows has the same QP
+  solved with w eliminated, as a least-distance problem (_damped_equality_qp).
 
 Where the hierarchy leaves x free, a last step returns the least-norm x (info["least_norm"] is False
 in the rare case where every solver failed that step and x is the last level's optimum instead).
@@ -29,7 +30,7 @@ import functools
 import daqp
 import numpy as np
 import piqp
-from scipy.linalg import lapack
+from scipy.linalg import blas, lapack
 
 from .levels import FEASIBILITY_TOL, Level, Solution, check_levels, make_solution
 
@@ -41,6 +42,11 @@ _EPS_LADDER = (_EPS_Z, 1e-6, 1e-4)  # retried on a solver failure
 # whatever ε; the looser tolerance solved 22 of 40 such captured QPs, where the rest fall to PIQP.
 _QP_LADDER = tuple((eps, 1e-10) for eps in _EPS_LADDER) + ((_EPS_Z, 1e-6),)
 _RANK_TOL = 1e-9
+# A damped equality level of this many rows or more has its QP solved as a least-distance problem
+# (_damped_equality_qp). Measured on 05_09's hierarchies: its Cholesky of an r×r matrix costs ~280 µs
+# whatever the rows, the (z, w) form ~130 µs plus ~11 µs a row (the 32-row posture level 480 µs, the
+# 1- and 2-row COM levels 140 µs).
+_LDP_MIN_ROWS = 12
 _BIG = 1e30
 _FALLBACK = 100  # exit code marking a level solved by a fallback (w eliminated, or PIQP)
 # PIQP on the 106 fallback QPs captured on 05_02 and 05_12 (the ProxQP fallback's inputs): with its
@@ -73,21 +79,22 @@ class _Subspace:
         """Keep A x at its current value: restrict Z to the nullspace of A Z."""
         if A.shape[0] == 0 or self.free == 0:
             return
-        Q, rank, _, _ = _row_space(self.on_free(A))
-        self.restrict(Q[:, rank:])
+        self.restrict(_row_space(self.on_free(A))[0])
 
     def on_free(self, A: np.ndarray) -> np.ndarray:
         """A Z: the rows as functions of z."""
         return A if self.identity else A @ self.Z
 
-    def restrict(self, basis: np.ndarray) -> None:
-        """Z <- Z basis; held rows that no longer depend on z are constant from now on and dropped (a
-        row 0·z within bounds that hold only to round-off would make every later QP infeasible)."""
-        self.Z = np.ascontiguousarray(basis) if self.identity else self.Z @ basis
+    def restrict(self, nullspace: "_Nullspace") -> None:
+        """Z <- Z N, N a basis of `nullspace` (of rows on z); held rows that no longer depend on z are
+        constant from now on and dropped (a row 0·z within bounds that hold only to round-off would
+        make every later QP infeasible)."""
+        kept = self._AinZ   # Ain Z N is then (Ain Z) N, a product with the reflectors
+        self.Z = nullspace.basis() if self.identity else nullspace.times(self.Z)
         self.identity = False
         self._AinZ = None
         if self.Ain.shape[0]:
-            AinZ = self.Ain @ self.Z
+            AinZ = self.Ain @ self.Z if kept is None else nullspace.times(kept)
             live = np.sqrt((AinZ * AinZ).sum(axis=1)) > _RANK_TOL * np.maximum(1.0, self._row_norms)
             if not live.all():
                 self.Ain, self.lo, self.hi, self._row_norms = self.Ain[live], self.lo[live], self.hi[live], self._row_norms[live]
@@ -135,9 +142,67 @@ def _within(Ax: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> bool:
     return bool(((Ax >= lo - tol) & (Ax <= hi + tol)).all())
 
 
+class _Nullspace:
+    """The nullspace of an m×r C, kept as the Householder reflectors of the pivoted QR of Cᵀ:
+    Cᵀ P = Q [R; 0], Q = H_1 ⋯ H_k (k = min(m, r)), and the nullspace is spanned by Q's columns
+    from `rank` on.
+
+    X Q[:, rank:] costs 4·n·r·k flops through the reflectors (dormqr) and 2·n·r·(r − rank) as a
+    product with Q formed once (dorgqr): the reflectors where 4k < r − rank (the COM levels: k = 1
+    or 2 on ~50 free variables; dormqr applies them one by one, at level-2 BLAS speed, so the
+    crossover lies below the flop count's 2k). On 05_09's and the demo's hierarchies this took 3 % off the HQP's
+    instructions (callgrind).
+    """
+
+    def __init__(self, qr: np.ndarray, tau: np.ndarray, rank: int):
+        self.r, k = qr.shape[0], tau.shape[0]
+        self.qr, self.tau, self.rank = qr[:, :k], tau, rank
+        self._Q: np.ndarray | None = None
+
+    def basis(self) -> np.ndarray:
+        """Q[:, rank:] as an array."""
+        return np.ascontiguousarray(self._complete()[:, self.rank:])
+
+    def times(self, X: np.ndarray) -> np.ndarray:
+        """X Q[:, rank:] for X with r columns: X restricted to the nullspace."""
+        if self.tau.shape[0] == 0 or X.shape[0] == 0:
+            return np.ascontiguousarray(X[:, self.rank:])
+        if self._reflectors:
+            XQ = lapack.dormqr("R", "N", self.qr, self.tau, X, max(1, 32 * X.shape[0]))[0]
+            return np.ascontiguousarray(XQ[:, self.rank:])
+        return X @ self._complete()[:, self.rank:]
+
+    def from_row_space(self, y: np.ndarray) -> np.ndarray:
+        """Q[:, :rank] y: a point of C's row space from its coordinates."""
+        if self.tau.shape[0] == 0:
+            return np.zeros(self.r)
+        if not self._reflectors:   # Q is formed for the products anyway
+            return self._complete()[:, :self.rank] @ y
+        full = np.zeros((self.r, 1))
+        full[:self.rank, 0] = y
+        return lapack.dormqr("L", "N", self.qr, self.tau, full, self.r)[0][:, 0]
+
+    @property
+    def _reflectors(self) -> bool:
+        return 4 * self.tau.shape[0] < self.r - self.rank
+
+    def _complete(self) -> np.ndarray:
+        """Q (r×r), formed once: dorgqr builds it from the k reflectors stored in an r×r array."""
+        if self._Q is None:
+            k = self.tau.shape[0]
+            if k == 0:
+                self._Q = np.eye(self.r)
+            else:
+                square = np.zeros((self.r, self.r), order="F")
+                square[:, :k] = self.qr
+                self._Q = lapack.dorgqr(square, self.tau)[0]
+        return self._Q
+
+
 def _row_space(C: np.ndarray):
-    """Pivoted QR of Cᵀ (m×r C): Cᵀ P = Q [R; 0] with Q r×r orthogonal. Returns Q, the rank, the
-    rank × m factor R (its upper triangle; C Q[:, :rank] = P Rᵀ) and the permutation P as indices.
+    """Pivoted QR of Cᵀ (m×r C): Cᵀ P = Q [R; 0] with Q r×r orthogonal. Returns the nullspace (Q's
+    reflectors and the rank), the rank × m factor R (its upper triangle; C Q[:, :rank] = P Rᵀ) and the
+    permutation P as indices.
 
     The rank keeps the diagonal entries of R above 1e-9 · max(1, |R_00|) (column pivoting makes them
     decreasing). Straight LAPACK calls: this runs a few times per control step, where numpy's SVD cost
@@ -150,25 +215,21 @@ def _row_space(C: np.ndarray):
     d = np.abs(qr.diagonal()[:k])
     rank = int(np.count_nonzero(d > _RANK_TOL * max(1.0, d[0]))) if k else 0
     R = qr[:rank]  # upper trapezoidal; below the diagonal: reflector data (dtrtrs never reads it)
-    if m < r:  # dorgqr builds the complete Q from the k reflectors stored in an r×r array
-        square = np.zeros((r, r))
-        square[:, :m] = qr
-        qr = square
-    Q = lapack.dorgqr(qr[:, :r], tau)[0] if k else np.eye(r)
-    return Q, rank, R, jpvt - 1
+    return _Nullspace(qr, tau[:k], rank), R, jpvt - 1
 
 
 def _least_squares(C: np.ndarray, d: np.ndarray, damping: float = 0.0):
-    """Least-norm least-squares solution of C z ≈ d (damped: min ‖C z − d‖² + λ²‖z‖²), and an
-    orthonormal basis of the nullspace of C (one pivoted QR).
+    """Least-norm least-squares solution of C z ≈ d (damped: min ‖C z − d‖² + λ²‖z‖²), and the
+    nullspace of C (one pivoted QR).
 
     z lies in the row space of C, z = Q1 y, and y solves Rᵀ y ≈ P⁻¹ d (full column rank): a triangular
     solve when the rows are independent and undamped, otherwise LAPACK's QR least squares (dgels) on
     [Rᵀ; λ I], which never squares the condition number.
     """
-    Q, rank, R, perm = _row_space(C)
+    nullspace, R, perm = _row_space(C)
+    rank = nullspace.rank
     if rank == 0:
-        return np.zeros(C.shape[1]), Q
+        return np.zeros(C.shape[1]), nullspace
     dp = d[perm]
     if damping == 0.0 and rank == C.shape[0]:
         y = lapack.dtrtrs(R, dp, lower=0, trans=1)[0]
@@ -182,7 +243,7 @@ def _least_squares(C: np.ndarray, d: np.ndarray, damping: float = 0.0):
             L.reshape(-1)[m * rank::rank + 1] = damping   # the λ I block: entries (m + i, i)
         rhs[:m] = dp
         y = lapack.dgels(L, rhs)[1][:rank]
-    return Q[:, :rank] @ y, Q[:, rank:]
+    return nullspace.from_row_space(y), nullspace
 
 
 @functools.lru_cache(maxsize=128)
@@ -203,6 +264,10 @@ def _level_qp(space: _Subspace, level: Level, fallback: bool = True, C: np.ndarr
     r, m = space.free, level.rows
     C = space.on_free(level.A) if C is None else C
     Ax0 = level.A @ space.x0
+    if level.all_equality and level.damping > 0.0 and m >= _LDP_MIN_ROWS:
+        z = _damped_equality_qp(space, level, C, Ax0)
+        if z is not None:
+            return z, 1
     Ch, lo_h, hi_h = space.held_rows()
     # [C −I; Ch 0] (z, w) within [lo, hi], filled in place (stacking the blocks cost as much as daqp)
     rows, cols = m + Ch.shape[0], r + m
@@ -232,6 +297,35 @@ def _level_qp(space: _Subspace, level: Level, fallback: bool = True, C: np.ndarr
     z_diagonal[:] = 0.0
     y = _interior_point(H, Aqp, lo, hi)
     return (None, exitflag) if y is None else (y[:r], _FALLBACK)
+
+
+def _damped_equality_qp(space: _Subspace, level: Level, C: np.ndarray, Ax0: np.ndarray) -> np.ndarray | None:
+    """A damped equality level's QP, min ½‖C z − d‖² + ½λ²‖z‖² over the held rows, as a least-distance
+    problem: with CᵀC + λ²I = RᵀR (Cholesky; λ > 0 keeps it definite) and z* the unconstrained
+    minimiser, u = R (z − z*) makes the cost ½‖u‖² + const and the held rows
+    lo − Ch z* <= (Ch R⁻¹) u <= hi − Ch z*, which daqp solves with H = I. None where daqp fails (the
+    (z, w) QP of _level_qp, the same problem, is then tried).
+
+    For many rows the (z, w) form costs more: daqp puts its m equality rows C z − w = d into the
+    working set one by one, an update of its factorisation each (_LDP_MIN_ROWS).
+    """
+    Ch, lo, hi = space.held_rows()
+    r = space.free
+    H = C.T @ C
+    H.reshape(-1)[::r + 1] += level.damping ** 2
+    R, info = lapack.dpotrf(H)   # upper triangle: H = RᵀR
+    if info != 0:
+        return None
+    z_star = lapack.dpotrs(R, C.T @ (level.lb - Ax0))[0]
+    shift = Ch @ z_star
+    M = blas.dtrsm(1.0, R, Ch, side=1)   # Ch R⁻¹
+    sense = np.where(lo == hi, 5, 0).astype(np.intc)
+    u, _, exitflag, _ = daqp.solve(np.eye(r), np.zeros(r), M, np.minimum(hi - shift, _BIG),
+                                   np.maximum(lo - shift, -_BIG), sense, primal_tol=1e-10)
+    if exitflag < 1:
+        return None
+    z = z_star + lapack.dtrtrs(R, u)[0]
+    return z if _within(Ch @ z, lo, hi) else None
 
 
 def _interior_point(H: np.ndarray, A: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray | None:
