@@ -261,8 +261,8 @@ def test_a_many_row_damped_level_under_held_rows_is_the_damped_qp(monkeypatch):
     assert (top.A @ free > 1.0 + 1e-3).any()   # the unconstrained answer breaks held rows: a QP is needed
     levels = [top, Level.equality(A, b, "posture", damping=lam)]
     calls = []
-    real = cascade._damped_equality_qp
-    monkeypatch.setattr(cascade, "_damped_equality_qp", lambda *a: calls.append(1) or real(*a))
+    real = cascade._eliminated_qp
+    monkeypatch.setattr(cascade, "_eliminated_qp", lambda *a: calls.append(1) or real(*a))
     sol = solve(levels, n)
     assert calls and sol.ok
     qp = proxsuite.proxqp.dense.QP(n, 0, 8)
@@ -270,7 +270,7 @@ def test_a_many_row_damped_level_under_held_rows_is_the_damped_qp(monkeypatch):
     qp.init(A.T @ A + lam**2 * np.eye(n), -A.T @ b, None, None, top.A, np.full(8, -1e20), np.ones(8))
     qp.solve()
     assert np.abs(sol.x - qp.results.x).max() < 1e-7 * (1 + np.abs(qp.results.x).max())
-    monkeypatch.setattr(cascade, "_damped_equality_qp", lambda *a: None)   # the (z, w) form instead
+    monkeypatch.setattr(cascade, "_eliminated_qp", lambda *a: None)   # the (z, w) form instead
     assert np.abs(solve(levels, n).x - sol.x).max() < 1e-7 * (1 + np.abs(sol.x).max())
 
 

@@ -9,7 +9,7 @@ orthonormal columns) intersected with the held inequality rows. Each level is th
 * otherwise a QP in (z, w) with daqp (w the violations of this level's rows), then equality rows and
   violated inequality rows (whose optimal values are unique) are fixed through the nullspace, and the
   satisfied inequality rows join the held set. A damped equality level with many rows has the same QP
-  solved with w eliminated, as a least-distance problem (_damped_equality_qp).
+  solved with w eliminated, as a least-distance problem (_eliminated_qp).
 
 Where the hierarchy leaves x free, a last step returns the least-norm x (info["least_norm"] is False
 in the rare case where every solver failed that step and x is the last level's optimum instead).
@@ -43,7 +43,7 @@ _EPS_LADDER = (_EPS_Z, 1e-6, 1e-4)  # retried on a solver failure
 _QP_LADDER = tuple((eps, 1e-10) for eps in _EPS_LADDER) + ((_EPS_Z, 1e-6),)
 _RANK_TOL = 1e-9
 # A damped equality level of this many rows or more has its QP solved as a least-distance problem
-# (_damped_equality_qp). Measured on 05_09's hierarchies: its Cholesky of an r×r matrix costs ~280 µs
+# (_eliminated_qp). Measured on 05_09's hierarchies: its Cholesky of an r×r matrix costs ~280 µs
 # whatever the rows, the (z, w) form ~130 µs plus ~11 µs a row (the 32-row posture level 480 µs, the
 # 1- and 2-row COM levels 140 µs).
 _LDP_MIN_ROWS = 12
@@ -150,8 +150,8 @@ class _Nullspace:
     X Q[:, rank:] costs 4·n·r·k flops through the reflectors (dormqr) and 2·n·r·(r − rank) as a
     product with Q formed once (dorgqr): the reflectors where 4k < r − rank (the COM levels: k = 1
     or 2 on ~50 free variables; dormqr applies them one by one, at level-2 BLAS speed, so the
-    crossover lies below the flop count's 2k). On 05_09's and the demo's hierarchies this took 3 % off the HQP's
-    instructions (callgrind).
+    crossover lies below the flop count's 2k). On 05_09's and the demo's hierarchies this took 3 %
+    off the HQP's instructions (callgrind).
     """
 
     def __init__(self, qr: np.ndarray, tau: np.ndarray, rank: int):
@@ -265,7 +265,7 @@ def _level_qp(space: _Subspace, level: Level, fallback: bool = True, C: np.ndarr
     C = space.on_free(level.A) if C is None else C
     Ax0 = level.A @ space.x0
     if level.all_equality and level.damping > 0.0 and m >= _LDP_MIN_ROWS:
-        z = _damped_equality_qp(space, level, C, Ax0)
+        z = _eliminated_qp(space, C, level.lb - Ax0, level.damping ** 2)
         if z is not None:
             return z, 1
     Ch, lo_h, hi_h = space.held_rows()
@@ -299,24 +299,24 @@ def _level_qp(space: _Subspace, level: Level, fallback: bool = True, C: np.ndarr
     return (None, exitflag) if y is None else (y[:r], _FALLBACK)
 
 
-def _damped_equality_qp(space: _Subspace, level: Level, C: np.ndarray, Ax0: np.ndarray) -> np.ndarray | None:
-    """A damped equality level's QP, min ½‖C z − d‖² + ½λ²‖z‖² over the held rows, as a least-distance
-    problem: with CᵀC + λ²I = RᵀR (Cholesky; λ > 0 keeps it definite) and z* the unconstrained
-    minimiser, u = R (z − z*) makes the cost ½‖u‖² + const and the held rows
-    lo − Ch z* <= (Ch R⁻¹) u <= hi − Ch z*, which daqp solves with H = I. None where daqp fails (the
-    (z, w) QP of _level_qp, the same problem, is then tried).
+def _eliminated_qp(space: _Subspace, C: np.ndarray, d: np.ndarray, mu: float) -> np.ndarray | None:
+    """An equality level's QP with w eliminated, min ½‖C z − d‖² + ½μ‖z‖² over the held rows (μ > 0),
+    as a least-distance problem: with CᵀC + μI = RᵀR (Cholesky) and z* the unconstrained minimiser,
+    u = R (z − z*) makes the cost ½‖u‖² + const and the held rows lo − Ch z* <= (Ch R⁻¹) u <= hi − Ch z*,
+    which daqp solves with H = I (the transformation daqp makes itself from a dense H, whose setup cost
+    it 70-145 µs at 50 variables). None where daqp fails or its answer breaks a held row.
 
-    For many rows the (z, w) form costs more: daqp puts its m equality rows C z − w = d into the
-    working set one by one, an update of its factorisation each (_LDP_MIN_ROWS).
+    Against the (z, w) form, the same problem where μ = λ²: daqp puts the m equality rows C z − w = d
+    into its working set one by one, an update of its factorisation each (_LDP_MIN_ROWS).
     """
     Ch, lo, hi = space.held_rows()
     r = space.free
     H = C.T @ C
-    H.reshape(-1)[::r + 1] += level.damping ** 2
+    H.reshape(-1)[::r + 1] += mu
     R, info = lapack.dpotrf(H)   # upper triangle: H = RᵀR
     if info != 0:
         return None
-    z_star = lapack.dpotrs(R, C.T @ (level.lb - Ax0))[0]
+    z_star = lapack.dpotrs(R, C.T @ d)[0]
     shift = Ch @ z_star
     M = blas.dtrsm(1.0, R, Ch, side=1)   # Ch R⁻¹
     sense = np.where(lo == hi, 5, 0).astype(np.intc)
@@ -378,13 +378,10 @@ def _equality_level_qp(space: _Subspace, level: Level, C: np.ndarray, Ax0: np.nd
     least-squares compromise, only on levels where the (z, w) QP failed)."""
     if space.Ain.shape[0] == 0:
         return None
-    d = level.lb - Ax0
-    Ch, lo, hi = space.held_rows()
-    CtC, Ctd = C.T @ C, C.T @ d
-    scale = max(1.0, float(np.abs(CtC).max()))
+    scale = max(1.0, float(np.abs(C.T @ C).max()))
     for eps in _EPS_LADDER:
-        z, _, exitflag, _ = daqp.solve(CtC + eps * scale * np.eye(space.free), -Ctd, Ch, hi, lo, primal_tol=1e-10)
-        if exitflag >= 1 and _within(Ch @ z, lo, hi):
+        z = _eliminated_qp(space, C, level.lb - Ax0, eps * scale)
+        if z is not None:
             return z
     return None
 
