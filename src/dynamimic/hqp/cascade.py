@@ -256,7 +256,8 @@ def _strictly_upper(k: int) -> np.ndarray:
 
 def _level_qp(space: _Subspace, level: Level, fallback: bool = True, C: np.ndarray | None = None):
     """QP in (z, w) for one level: min ½‖w‖² + ½ε‖z‖² s.t. lb <= A x − w <= ub, held rows (daqp, then
-    PIQP where `fallback`); C: the level's rows on z where the caller has them.
+    PIQP where `fallback`); C: the level's rows on z where the caller has them. A damped equality level
+    of _LDP_MIN_ROWS rows or more is first solved with w eliminated (_eliminated_qp, ε = λ²).
 
     One row per level row with w free in sign: at the optimum w is the signed distance of A x to
     [lb, ub], so ‖w‖ is the level's violation norm (eq. 12-14) and an equality row is simply lb == ub.
