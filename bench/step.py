@@ -7,7 +7,8 @@
 2. the demo dance and a shared CMU clip (cmu_05_02_dance), the first seconds of each: median / p95 step
    time and the real-time factor of the whole loop (or where the motion diverged);
 3. for each of our runs, the median time of the step's parts: Pinocchio's terms, building the levels,
-   the HQP; and the HQP's mean time per step split into daqp, LAPACK and the Python/numpy around them.
+   the HQP; and the HQP's mean time per step split into daqp, the factorisations, the rest of the
+   compiled cascade, and the Python around it.
 
 TSID runs in its own environment (.venv-tsid, made by bench/setup_tsid.sh); without it the TSID
 column says so. Run: .venv/bin/python bench/step.py. Writes bench/results/step.json.
@@ -55,40 +56,34 @@ def stats(times_s) -> dict:
 class StepParts:
     """Times of the parts of every control step, by wrapping their methods for one run: Pinocchio's terms
     (InverseDynamics.update), building the levels (.levels), the HQP (WorkingSetSolver.solve); and inside
-    the HQP, the time spent in daqp and in LAPACK (the cascade's factorisations), the rest being Python
-    and numpy around them (HQP_SPLIT)."""
+    the HQP, the compiled cascade's time (hqp._cascade.solve) split into daqp, the factorisations (QR,
+    Cholesky, reflectors: the cascade's own timers) and the rest of it, the remainder being Python
+    (screening, level checks)."""
 
     PARTS = {"pinocchio": (InverseDynamics, "update"), "levels": (InverseDynamics, "levels"),
              "hqp": (WorkingSetSolver, "solve")}
-    HQP_SPLIT = {"daqp": [(cascade.daqp, "solve")],
-                 "lapack": [(cascade.lapack, name) for name in ("dgeqp3", "dorgqr", "dormqr", "dgels", "dtrtrs",
-                                                                "dpotrf", "dpotrs")] + [(cascade.blas, "dtrsm")]}
 
     def __enter__(self) -> "StepParts":
         self.times = {name: [] for name in self.PARTS}
-        self.inside = {name: 0.0 for name in self.HQP_SPLIT}   # seconds, summed over the run's HQP solves
+        self.compiled = 0.0   # seconds in _cascade.solve, summed over the control steps' HQP solves
+        self.native = {"daqp": 0.0, "factorisations": 0.0}
         self._in_hqp = False
-        self._real = {(owner, attr): getattr(owner, attr) for owner, attr in self._wrapped()}
+        self._real = {(cls, attr): getattr(cls, attr) for cls, attr in self.PARTS.values()}
+        self._real[cascade._cascade, "solve"] = cascade._cascade.solve
         for name, (cls, attr) in self.PARTS.items():
             setattr(cls, attr, self._timed(self._real[cls, attr], self.times[name].append, name == "hqp"))
-        for name, calls in self.HQP_SPLIT.items():
-            for owner, attr in calls:
-                setattr(owner, attr, self._timed(self._real[owner, attr], self._adder(name)))
+        cascade._cascade.solve = self._timed(self._real[cascade._cascade, "solve"], self._add_compiled)
         return self
 
-    def _wrapped(self):
-        return list(self.PARTS.values()) + [call for calls in self.HQP_SPLIT.values() for call in calls]
-
-    def _adder(self, name: str):
-        def add(seconds: float) -> None:
-            if self._in_hqp:   # only the solves of the control steps (not the start's balancing)
-                self.inside[name] += seconds
-        return add
+    def _add_compiled(self, seconds: float) -> None:
+        if self._in_hqp:   # only the solves of the control steps (not the start's balancing)
+            self.compiled += seconds
 
     def _timed(self, real, record, marks_hqp: bool = False):
         def timed(*args, **kwargs):
             if marks_hqp:
                 self._in_hqp = True
+                before = cascade._cascade.timing()
             start = time.perf_counter()
             try:
                 return real(*args, **kwargs)
@@ -96,6 +91,8 @@ class StepParts:
                 record(time.perf_counter() - start)
                 if marks_hqp:
                     self._in_hqp = False
+                    for name, seconds in cascade._cascade.timing().items():
+                        self.native[name] += seconds - before[name]
         return timed
 
     def __exit__(self, *exc) -> None:
@@ -106,10 +103,11 @@ class StepParts:
         return {name: float(np.median(t) * 1e6) for name, t in self.times.items()}
 
     def hqp_split_mean_us(self) -> dict:
-        """Per step, on average: daqp, LAPACK, and the rest of the HQP's time."""
+        """Per step, on average: daqp, the factorisations, the rest of the compiled cascade, and Python."""
         steps = len(self.times["hqp"])
-        split = {name: seconds / steps * 1e6 for name, seconds in self.inside.items()}
-        split["python_numpy"] = float(np.sum(self.times["hqp"])) / steps * 1e6 - sum(split.values())
+        split = {name: seconds / steps * 1e6 for name, seconds in self.native.items()}
+        split["compiled_other"] = self.compiled / steps * 1e6 - sum(split.values())
+        split["python"] = float(np.sum(self.times["hqp"]) - self.compiled) / steps * 1e6
         return split
 
 

@@ -260,18 +260,17 @@ def test_a_many_row_damped_level_under_held_rows_is_the_damped_qp(monkeypatch):
     free = np.linalg.solve(A.T @ A + lam**2 * np.eye(n), A.T @ b)
     assert (top.A @ free > 1.0 + 1e-3).any()   # the unconstrained answer breaks held rows: a QP is needed
     levels = [top, Level.equality(A, b, "posture", damping=lam)]
-    calls = []
-    real = cascade._eliminated_qp
-    monkeypatch.setattr(cascade, "_eliminated_qp", lambda *a: calls.append(1) or real(*a))
     sol = solve(levels, n)
-    assert calls and sol.ok
+    assert sol.ok and sol.info["least_distance"] == 1
     qp = proxsuite.proxqp.dense.QP(n, 0, 8)
     qp.settings.eps_abs = 1e-12
     qp.init(A.T @ A + lam**2 * np.eye(n), -A.T @ b, None, None, top.A, np.full(8, -1e20), np.ones(8))
     qp.solve()
     assert np.abs(sol.x - qp.results.x).max() < 1e-7 * (1 + np.abs(qp.results.x).max())
-    monkeypatch.setattr(cascade, "_eliminated_qp", lambda *a: None)   # the (z, w) form instead
-    assert np.abs(solve(levels, n).x - sol.x).max() < 1e-7 * (1 + np.abs(sol.x).max())
+    monkeypatch.setattr(cascade, "LDP_MIN_ROWS", m + 1)   # the (z, w) form instead
+    zw = solve(levels, n)
+    assert zw.info["least_distance"] == 0
+    assert np.abs(zw.x - sol.x).max() < 1e-7 * (1 + np.abs(sol.x).max())
 
 
 def test_a_level_where_both_qp_solvers_fail_is_held_and_the_levels_below_still_solve(monkeypatch):
@@ -286,9 +285,7 @@ def test_a_level_where_both_qp_solvers_fail_is_held_and_the_levels_below_still_s
     A = rng.standard_normal((4, n))
     forced = Level(A, A @ x_top + 1.0, np.full(4, np.inf), "forced")   # violated by 1 at x_top
     below = Level.equality(rng.standard_normal((3, n)), rng.standard_normal(3), "below")
-    real = cascade._level_qp
-    monkeypatch.setattr(cascade, "_level_qp",
-                        lambda space, level, *rest: (None, -1) if level.name == "forced" else real(space, level, *rest))
+    monkeypatch.setattr(cascade, "SIMULATED_FAILURES", (1,))   # the level "forced"
     sol = solve([top, forced, below], n)
     assert sol.status == "solver_failure" and sol.failed_level == 1 and "level 1" in sol.message
     assert np.linalg.norm(sol.slacks[0]) < 1e-9

@@ -130,6 +130,7 @@ class Solution:
     failed_level: int | None = None   # the level where the QP solver failed, if any
     message: str = ""
     info: dict = field(default_factory=dict)
+    values: list[np.ndarray] | None = None   # per level: A x (WorkingSetSolver's screening reads them)
 
     @property
     def ok(self) -> bool:
@@ -147,7 +148,9 @@ class Solution:
 
 def make_solution(levels: list[Level], x: np.ndarray, status: str = "optimal", failed: int | None = None,
                   message: str = "", info: dict | None = None) -> Solution:
-    return Solution(x, [lvl.violation(x) for lvl in levels], status, failed, message, info or {})
+    values = [lvl.A @ x for lvl in levels]
+    slacks = [np.maximum(0.0, np.maximum(lvl.lb - Ax, Ax - lvl.ub)) for lvl, Ax in zip(levels, values)]
+    return Solution(x, slacks, status, failed, message, info or {}, values)
 
 
 def check_levels(levels: list[Level], n: int | None) -> int:

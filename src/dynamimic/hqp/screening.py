@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from .cascade import solve
-from .levels import FEASIBILITY_TOL, Level, Solution, make_solution
+from .levels import FEASIBILITY_TOL, Level, Solution
 
 _ACTIVE_TOL = 1e-7  # relative: a row within this of a bound counts as active for the next solve
 
@@ -33,22 +33,22 @@ class WorkingSetSolver:
         rounds = 0
         while True:
             rounds += 1
-            sub = list(levels)
+            rows: list[np.ndarray | None] = [None] * len(levels)
             for k in screened:
                 if not keeps[k].all():
-                    sub[k] = levels[k].subset(keeps[k])
-            sol = solve(sub, n, fallback=False)
+                    rows[k] = keeps[k]
+            sol = solve(levels, n, fallback=False, rows=rows)
             if not sol.ok:
                 # Without screening, and with the PIQP fallback: the answer is then the full hierarchy's up
                 # to the failed level (the screened one's may break a row it left out), and daqp often
                 # solves on all rows what it called infeasible on the screened ones (05_12 at 3.7 s).
                 sol = solve(levels, n)
-                return sol if sol.ok else make_solution(levels, sol.x, sol.status, sol.failed_level,
-                                                        sol.message, dict(sol.info, screening_rounds=rounds))
+                if not sol.ok:
+                    sol.info["screening_rounds"] = rounds
+                return sol
             added = False
             for k in screened:
-                lvl, keep = levels[k], keeps[k]
-                Ax = lvl.A @ sol.x
+                lvl, keep, Ax = levels[k], keeps[k], sol.values[k]
                 tol = FEASIBILITY_TOL * (1 + np.abs(Ax))
                 violated = ~keep & ((Ax < lvl.lb - tol) | (Ax > lvl.ub + tol))
                 if violated.any():
@@ -59,10 +59,9 @@ class WorkingSetSolver:
             if rounds >= self.max_rounds:  # give up screening: every row
                 keeps = {k: np.ones(levels[k].rows, dtype=bool) for k in screened}
         for k in screened:
-            lvl = levels[k]
-            Ax = lvl.A @ sol.x
+            lvl, Ax = levels[k], sol.values[k]
             tol = _ACTIVE_TOL * (1 + np.abs(Ax))
             self._keep[(lvl.name, lvl.rows)] = (Ax <= lvl.lb + tol) | (Ax >= lvl.ub - tol)
-        # The sub-hierarchy's slacks are the full one's: the rows left out hold at x (checked above).
-        slacks = [w if len(w) == lvl.rows else lvl.violation(sol.x) for w, lvl in zip(sol.slacks, levels)]
-        return Solution(sol.x, slacks, info=dict(sol.info, screening_rounds=rounds))
+        # The slacks are of every row: the rows left out hold at x (checked above).
+        sol.info["screening_rounds"] = rounds
+        return sol

@@ -1,0 +1,26 @@
+"""Builds the compiled HQP cascade, dynamimic.hqp._cascade (the rest of the package is in pyproject.toml).
+
+Eigen's headers come from cmeel-eigen, pybind11 from its wheel: both are build requirements only. daqp is
+not linked: the module calls the C API of the daqp that the `daqp` package loads (native/daqp_abi.h).
+"""
+
+import sys
+from pathlib import Path
+
+from pybind11.setup_helpers import Pybind11Extension
+from setuptools import setup
+
+
+def eigen_include() -> str:
+    for entry in sys.path:
+        candidate = Path(entry) / "cmeel.prefix" / "include" / "eigen3"
+        if (candidate / "Eigen" / "Dense").is_file():
+            return str(candidate)
+    raise RuntimeError("Eigen's headers (cmeel.prefix/include/eigen3) are on no sys.path entry: "
+                       "the build needs cmeel-eigen, a build requirement in pyproject.toml")
+
+
+setup(ext_modules=[Pybind11Extension(
+    "dynamimic.hqp._cascade", ["src/dynamimic/hqp/native/cascade.cpp"],
+    include_dirs=[eigen_include()], cxx_std=17, define_macros=[("NDEBUG", None)],
+    extra_compile_args=["-O3", "-march=native"])])

@@ -1,0 +1,730 @@
+// The fast hierarchical solver (see dynamimic/hqp/cascade.py for the method and its tolerances).
+//
+// The solution set of the levels solved so far is kept as x = x0 + Z z (Z orthonormal) intersected
+// with the held inequality rows; each level is solved on z by one column-pivoted QR (equality levels
+// whose least-squares answer keeps the held rows) or a small QP (daqp), after which its rows with a
+// unique value are fixed through the nullspace and the others join the held rows. The last-resort QP
+// solver (PIQP) stays in Python and is called back. Compiled because the Python version spent most of
+// its time around the factorisations, not in them (bench/step.py: 3.1 of the demo's 4.0 ms per step).
+
+#include <dlfcn.h>
+#include <pybind11/eigen.h>
+#include <pybind11/numpy.h>
+#include <pybind11/pybind11.h>
+#include <pybind11/stl.h>
+
+#include <Eigen/Dense>
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "daqp_abi.h"
+
+namespace py = pybind11;
+using Mat = Eigen::MatrixXd;
+using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+using Vec = Eigen::VectorXd;
+using Mask = std::vector<bool>;
+
+namespace {
+
+// Tolerances: the same as the Python side's (cascade.py and levels.py), which documents them.
+constexpr double FEASIBILITY_TOL = 1e-9;
+constexpr double VIOLATED_TOL = 1e-6;
+constexpr double RANK_TOL = 1e-9;
+constexpr double EPS_Z = 1e-8;
+constexpr double EPS_LADDER[] = {EPS_Z, 1e-6, 1e-4};
+constexpr double QP_LADDER[][2] = {{EPS_Z, 1e-10}, {1e-6, 1e-10}, {1e-4, 1e-10}, {EPS_Z, 1e-6}};
+constexpr double BIG = 1e30;
+constexpr int FALLBACK = 100;
+
+daqp_quadprog_fn daqp_quadprog = nullptr;
+daqp_default_settings_fn daqp_default_settings = nullptr;
+
+// Seconds spent in daqp and in the factorisations (QR, Cholesky, reflectors), for bench/step.py.
+struct Timing {
+    double daqp = 0.0, factorisations = 0.0;
+} timing;
+
+class Timed {
+  public:
+    explicit Timed(double& sink) : sink_(sink), start_(std::chrono::steady_clock::now()) {}
+    ~Timed() { sink_ += std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count(); }
+
+  private:
+    double& sink_;
+    std::chrono::steady_clock::time_point start_;
+};
+
+// ---------------------------------------------------------------------------------------------------
+// Levels
+
+// The rows lb <= A x <= ub of one level, or those of them that a mask keeps (WorkingSetSolver's screening).
+RowMat kept_rows(const double* a, int m, int n, const bool* keep) {
+    Eigen::Map<const RowMat> A(a, m, n);
+    int count = 0;
+    for (int i = 0; i < m; ++i) count += keep[i];
+    RowMat out(count, n);
+    for (int i = 0, j = 0; i < m; ++i)
+        if (keep[i]) out.row(j++) = A.row(i);
+    return out;
+}
+
+Vec kept_entries(const Vec& v, const bool* keep) {
+    if (!keep) return v;
+    std::vector<double> out;
+    for (int i = 0; i < v.size(); ++i)
+        if (keep[i]) out.push_back(v[i]);
+    return Eigen::Map<Vec>(out.data(), out.size());
+}
+
+struct Level {
+    RowMat storage;   // the kept rows, where a mask leaves some out
+    Eigen::Map<const RowMat> A;
+    Vec lb, ub;
+    double damping;
+    bool feasible;
+    Mask eq;   // per row: lb == ub
+    bool all_equality;
+    double abs_max;
+
+    Level(const double* a, int m, int n, const Vec& lb_, const Vec& ub_, double damping_, bool feasible_,
+          const bool* keep)
+        : storage(keep ? kept_rows(a, m, n, keep) : RowMat()),
+          A(keep ? storage.data() : a, keep ? storage.rows() : m, n),
+          lb(kept_entries(lb_, keep)), ub(kept_entries(ub_, keep)), damping(damping_), feasible(feasible_),
+          eq(A.rows()) {
+        all_equality = true;
+        for (int i = 0; i < rows(); ++i) {
+            eq[i] = lb[i] == ub[i];
+            all_equality = all_equality && eq[i];
+        }
+        abs_max = rows() ? A.cwiseAbs().maxCoeff() : 0.0;
+    }
+    int rows() const { return static_cast<int>(A.rows()); }
+
+    Vec violation(const Vec& x) const {
+        Vec Ax = A * x;
+        return (lb - Ax).cwiseMax(Ax - ub).cwiseMax(0.0);
+    }
+    // Rows whose value is unique at this level's optimum: equalities and violated rows (levels.py).
+    Mask rows_to_fix(const Vec& x) const {
+        Vec Ax = A * x, w = (lb - Ax).cwiseMax(Ax - ub).cwiseMax(0.0);
+        Mask fixed(rows());
+        for (int i = 0; i < rows(); ++i) fixed[i] = eq[i] || w[i] > VIOLATED_TOL * (1.0 + std::abs(Ax[i]));
+        return fixed;
+    }
+};
+
+RowMat select_rows(const Eigen::Ref<const RowMat>& A, const Mask& mask, bool want) {
+    std::vector<int> idx;
+    for (int i = 0; i < static_cast<int>(mask.size()); ++i)
+        if (mask[i] == want) idx.push_back(i);
+    RowMat out(idx.size(), A.cols());
+    for (size_t k = 0; k < idx.size(); ++k) out.row(k) = A.row(idx[k]);
+    return out;
+}
+
+Vec select(const Vec& v, const Mask& mask, bool want) {
+    std::vector<double> out;
+    for (int i = 0; i < v.size(); ++i)
+        if (mask[i] == want) out.push_back(v[i]);
+    return Eigen::Map<Vec>(out.data(), out.size());
+}
+
+bool within(const Vec& Ax, const Vec& lo, const Vec& hi) {
+    for (int i = 0; i < Ax.size(); ++i) {
+        double tol = 1e-7 * (1.0 + std::abs(Ax[i]));
+        if (!(Ax[i] >= lo[i] - tol && Ax[i] <= hi[i] + tol)) return false;
+    }
+    return true;
+}
+
+// ---------------------------------------------------------------------------------------------------
+// daqp
+
+// min ½ yᵀH y + fᵀy s.t. blower <= [y_0..y_{ms−1}; A y] <= bupper; sense is daqp's (it writes it).
+int daqp_solve(Mat& H, Vec& f, RowMat& A, Vec& bupper, Vec& blower, std::vector<int>& sense, double primal_tol,
+               Vec& y, int ms = 0) {
+    Timed timed(timing.daqp);
+    const int n = static_cast<int>(H.rows()), m = static_cast<int>(bupper.size());
+    y.resize(n);
+    std::vector<double> lam(std::max(m, 1));
+    DAQPProblem qp{n, m, ms, H.data(), f.data(), A.rows() ? A.data() : nullptr,
+                   m ? bupper.data() : nullptr, m ? blower.data() : nullptr, m ? sense.data() : nullptr,
+                   nullptr, 0, 0};
+    DAQPSettings settings;
+    daqp_default_settings(&settings);
+    settings.primal_tol = primal_tol;
+    DAQPResult res{y.data(), lam.data(), 0, 0, 0, 0, 0, 0, 0};
+    daqp_quadprog(&res, &qp, &settings);
+    return res.exitflag;
+}
+
+std::vector<int> equality_sense(const Vec& lo, const Vec& hi) {
+    std::vector<int> sense(lo.size());
+    for (int i = 0; i < lo.size(); ++i) sense[i] = lo[i] == hi[i] ? 5 : 0;
+    return sense;
+}
+
+// ---------------------------------------------------------------------------------------------------
+// Nullspaces
+
+// The nullspace of an m×r C from the pivoted QR of Cᵀ: Cᵀ P = Q [R; 0], spanned by Q's columns from
+// `rank` on. X Q[:, rank:] goes through the k = min(m, r) reflectors where 4k < r − rank (the COM
+// levels: few rows on many free variables), else through Q formed once (cascade.py measured it).
+class Nullspace {
+  public:
+    explicit Nullspace(const Mat& C) : r_(static_cast<int>(C.cols())), k_(static_cast<int>(std::min(C.rows(), C.cols()))) {
+        Timed timed(timing.factorisations);
+        qr_.compute(C.transpose());
+        Vec d = qr_.matrixQR().diagonal().head(k_).cwiseAbs();
+        rank_ = 0;
+        const double floor = k_ ? RANK_TOL * std::max(1.0, d[0]) : 0.0;
+        for (int i = 0; i < k_; ++i) rank_ += d[i] > floor;
+    }
+    int rank() const { return rank_; }
+    int rows() const { return static_cast<int>(qr_.cols()); }
+
+    Mat basis() const { return complete().rightCols(r_ - rank_); }
+
+    Mat times(const Mat& X) const {
+        if (k_ == 0 || X.rows() == 0) return X.rightCols(r_ - rank_);
+        Timed timed(timing.factorisations);
+        if (reflectors()) {
+            Mat XQ = X * qr_.householderQ();
+            return XQ.rightCols(r_ - rank_);
+        }
+        return X * complete().rightCols(r_ - rank_);
+    }
+
+    // Q[:, :rank] y: a point of C's row space from its coordinates.
+    Vec from_row_space(const Vec& y) const {
+        if (k_ == 0) return Vec::Zero(r_);
+        if (!reflectors()) return complete().leftCols(rank_) * y;
+        Vec full = Vec::Zero(r_);
+        full.head(rank_) = y;
+        return qr_.householderQ() * full;
+    }
+
+    // Least-norm least-squares solution of C z ≈ d (damped: + λ²‖z‖²). z = Q1 y with R1ᵀ y ≈ Pᵀ d: a
+    // triangular solve when the rows are independent and undamped, else the QR least squares of
+    // [R1ᵀ; λ I], which never squares the condition number.
+    Vec least_squares(const Vec& d, double damping) const {
+        if (rank_ == 0) return Vec::Zero(r_);
+        Timed timed(timing.factorisations);
+        const int m = rows();
+        Vec dp = qr_.colsPermutation().transpose() * d;
+        Mat R1 = qr_.matrixQR().topRows(rank_);   // upper trapezoidal; below the diagonal: reflectors
+        for (int j = 0; j < rank_; ++j) R1.col(j).tail(rank_ - j - 1).setZero();
+        Vec y;
+        if (damping == 0.0 && rank_ == m) {
+            y = R1.leftCols(m).transpose().template triangularView<Eigen::Lower>().solve(dp);
+        } else {
+            const int extra = damping > 0.0 ? rank_ : 0;
+            Mat L = Mat::Zero(m + extra, rank_);
+            Vec rhs = Vec::Zero(m + extra);
+            L.topRows(m) = R1.transpose();
+            if (extra) L.bottomRows(rank_).diagonal().setConstant(damping);
+            rhs.head(m) = dp;
+            y = L.householderQr().solve(rhs);
+        }
+        return from_row_space(y);
+    }
+
+  private:
+    bool reflectors() const { return 4 * k_ < r_ - rank_; }
+    const Mat& complete() const {
+        if (!Q_) Q_ = Mat(qr_.householderQ());
+        return *Q_;
+    }
+    Eigen::ColPivHouseholderQR<Mat> qr_;
+    int r_, k_, rank_;
+    mutable std::optional<Mat> Q_;
+};
+
+// ---------------------------------------------------------------------------------------------------
+// The solution set so far
+
+class Subspace {
+  public:
+    explicit Subspace(int n) : n_(n), x0(Vec::Zero(n)), Ain(0, n) {}
+
+    int free() const { return identity_ ? n_ : static_cast<int>(Z_.cols()); }
+    bool has_held() const { return Ain.rows() > 0; }
+
+    // A Z: the rows as functions of z.
+    Mat on_free(const Eigen::Ref<const RowMat>& A) const { return identity_ ? Mat(A) : Mat(A * Z_); }
+    Vec along(const Vec& z) const { return identity_ ? z : Vec(Z_ * z); }   // Z z
+    Vec point(const Vec& z) const { return x0 + along(z); }
+    Vec Zt(const Vec& x) const { return identity_ ? x : Vec(Z_.transpose() * x); }
+
+    // Keep A x at its current value: restrict Z to the nullspace of A Z.
+    void fix_rows(const RowMat& A) {
+        if (A.rows() == 0 || free() == 0) return;
+        restrict(Nullspace(on_free(A)));
+    }
+
+    // Z <- Z N; held rows that no longer depend on z are dropped (a row 0·z within bounds that hold
+    // only to round-off would make every later QP infeasible).
+    void restrict(const Nullspace& N) {
+        std::optional<Mat> kept = std::move(AinZ_);
+        AinZ_.reset();
+        Z_ = identity_ ? N.basis() : N.times(Z_);
+        identity_ = false;
+        if (!has_held()) return;
+        Mat AinZ = kept ? N.times(*kept) : Mat(Ain * Z_);
+        Mask live(AinZ.rows());
+        bool all = true;
+        for (int i = 0; i < AinZ.rows(); ++i) {
+            live[i] = AinZ.row(i).norm() > RANK_TOL * std::max(1.0, row_norms_[i]);
+            all = all && live[i];
+        }
+        if (!all) {
+            Ain = select_rows(Ain, live, true);
+            lo = select(lo, live, true);
+            hi = select(hi, live, true);
+            row_norms_ = select(row_norms_, live, true);
+            Mat kept_rows(Ain.rows(), AinZ.cols());
+            for (int i = 0, j = 0; i < static_cast<int>(live.size()); ++i)
+                if (live[i]) kept_rows.row(j++) = AinZ.row(i);
+            AinZ = std::move(kept_rows);
+        }
+        AinZ_ = std::move(AinZ);
+    }
+
+    // Hold rows that x0 satisfies; bounds widen by round-off and, where a QP left x0 a hair outside,
+    // up to x0, so that z = 0 stays feasible for every later level.
+    void hold_inequalities(const RowMat& A, const Vec& lb, const Vec& ub) {
+        if (A.rows() == 0) return;
+        Vec Ax = A * x0;
+        const Eigen::Index k = Ain.rows(), m = A.rows();
+        Ain.conservativeResize(k + m, Eigen::NoChange);
+        Ain.bottomRows(m) = A;
+        lo.conservativeResize(k + m);
+        hi.conservativeResize(k + m);
+        row_norms_.conservativeResize(k + m);
+        for (Eigen::Index i = 0; i < m; ++i) {
+            double tol = FEASIBILITY_TOL * (1.0 + std::abs(Ax[i]));
+            lo[k + i] = std::min(lb[i] - tol, Ax[i]);
+            hi[k + i] = std::max(ub[i] + tol, Ax[i]);
+            row_norms_[k + i] = A.row(i).norm();
+        }
+        AinZ_.reset();
+    }
+
+    // Widen the held rows to contain x0 after a QP moved it (the QP holds them only to its tolerance).
+    void include_x0() {
+        if (!has_held()) return;
+        Vec Ax = Ain * x0;
+        lo = lo.cwiseMin(Ax);
+        hi = hi.cwiseMax(Ax);
+    }
+
+    // The held rows on z, bounds relative to x0 and clipped to ±1e30 for daqp.
+    struct Held {
+        RowMat A;
+        Vec lo, hi;
+    };
+    Held held_rows() {
+        if (!AinZ_) AinZ_ = on_free(Ain);
+        Vec Ah0 = Ain * x0;
+        return {RowMat(*AinZ_), (lo - Ah0).cwiseMax(-BIG), (hi - Ah0).cwiseMin(BIG)};
+    }
+
+    bool held_satisfied(const Vec& x) const {
+        if (!has_held()) return true;
+        Vec Ax = Ain * x;
+        for (int i = 0; i < Ax.size(); ++i)
+            if (!(Ax[i] >= lo[i] && Ax[i] <= hi[i])) return false;
+        return true;
+    }
+
+  private:
+    int n_;
+    bool identity_ = true;   // Z is still I: products with it are skipped
+    Mat Z_;
+
+  public:
+    Vec x0;
+    RowMat Ain;
+    Vec lo, hi;
+
+  private:
+    Vec row_norms_;
+    std::optional<Mat> AinZ_;   // Ain Z, kept until Ain or Z changes
+};
+
+// ---------------------------------------------------------------------------------------------------
+// The QPs of one level
+
+struct Options {
+    bool fallback;
+    py::object interior_point;   // PIQP, cascade._interior_point(H, A, lo, hi) -> y or None
+    int ldp_min_rows;
+    std::vector<int> failing_levels;   // tests: levels whose QPs are made to fail
+};
+
+struct Counters {
+    int qp_solves = 0, fallbacks = 0, least_distance = 0;
+};
+
+// min ½‖C z − d‖² + ½μ‖z‖² over the held rows (μ > 0) as a least-distance problem: with CᵀC + μI = RᵀR
+// and z* the unconstrained minimiser, u = R (z − z*) gives daqp H = I and the held rows only.
+std::optional<Vec> eliminated_qp(Subspace& space, const Mat& C, const Vec& d, double mu) {
+    auto held = space.held_rows();
+    const int r = space.free();
+    Eigen::LLT<Mat> llt;
+    Vec z_star;
+    RowMat M;
+    {
+        Timed timed(timing.factorisations);
+        Mat H = C.transpose() * C;
+        H.diagonal().array() += mu;
+        llt.compute(H);
+        if (llt.info() != Eigen::Success) return std::nullopt;
+        z_star = llt.solve(C.transpose() * d);
+        M = llt.matrixU().template solve<Eigen::OnTheRight>(held.A);   // Ch R⁻¹
+    }
+    Vec shift = held.A * z_star;
+    std::vector<int> sense = equality_sense(held.lo, held.hi);
+    Vec hi = (held.hi - shift).cwiseMin(BIG), lo = (held.lo - shift).cwiseMax(-BIG);
+    Mat I = Mat::Identity(r, r);
+    Vec f = Vec::Zero(r), u;
+    if (daqp_solve(I, f, M, hi, lo, sense, 1e-10, u) < 1) return std::nullopt;
+    Vec z = z_star + llt.matrixU().solve(u);
+    if (!within(held.A * z, held.lo, held.hi)) return std::nullopt;
+    return z;
+}
+
+// An equality level's QP with w eliminated, ε ≤ 1e-4 · ‖C‖² (only where the (z, w) QP failed).
+std::optional<Vec> equality_level_qp(Subspace& space, const Mat& C, const Vec& d) {
+    if (!space.has_held()) return std::nullopt;
+    const double scale = std::max(1.0, (C.transpose() * C).cwiseAbs().maxCoeff());
+    for (double eps : EPS_LADDER)
+        if (auto z = eliminated_qp(space, C, d, eps * scale)) return z;
+    return std::nullopt;
+}
+
+std::optional<Vec> interior_point(const Options& opt, const Mat& H, const RowMat& A, const Vec& lo, const Vec& hi) {
+    py::object y = opt.interior_point(H, A, lo, hi);
+    if (y.is_none()) return std::nullopt;
+    return y.cast<Vec>();
+}
+
+struct LevelAnswer {
+    std::optional<Vec> z;
+    int exitflag;
+};
+
+// The slack QP of one level in (z, w): min ½‖w‖² + ½ε‖z‖² s.t. lb <= A x − w <= ub and the held rows;
+// a damped equality level of ldp_min_rows rows or more first as a least-distance problem.
+LevelAnswer level_qp(Subspace& space, const Level& level, const Mat& C, const Options& opt, Counters& count) {
+    const int r = space.free(), m = level.rows();
+    Vec Ax0 = level.A * space.x0;
+    if (level.all_equality && level.damping > 0.0 && m >= opt.ldp_min_rows) {
+        if (auto z = eliminated_qp(space, C, level.lb - Ax0, level.damping * level.damping)) {
+            ++count.least_distance;
+            return {z, 1};
+        }
+    }
+    auto held = space.held_rows();
+    const int rows = m + static_cast<int>(held.A.rows()), cols = r + m;
+    RowMat Aqp = RowMat::Zero(rows, cols);
+    Aqp.topLeftCorner(m, r) = C;
+    Aqp.block(0, r, m, m).diagonal().setConstant(-1.0);
+    Aqp.bottomLeftCorner(held.A.rows(), r) = held.A;
+    Vec lo(rows), hi(rows);
+    lo.head(m) = (level.lb - Ax0).cwiseMax(-BIG);
+    hi.head(m) = (level.ub - Ax0).cwiseMin(BIG);
+    lo.tail(held.A.rows()) = held.lo;
+    hi.tail(held.A.rows()) = held.hi;
+    std::vector<int> sense = equality_sense(lo, hi);   // reused across the ladder, as daqp leaves it
+    Mat H = Mat::Identity(cols, cols);
+    Vec f = Vec::Zero(cols), y;
+    int exitflag = -1;
+    for (const auto& [eps, tol] : QP_LADDER) {   // daqp can call a degenerate problem infeasible at tiny ε
+        H.diagonal().head(r).setConstant(std::max(eps, level.damping * level.damping));
+        exitflag = daqp_solve(H, f, Aqp, hi, lo, sense, tol, y);
+        if (exitflag >= 1 && within(Aqp * y, lo, hi)) return {Vec(y.head(r)), exitflag};
+    }
+    if (level.all_equality) {   // w eliminated: the form daqp solved where the (z, w) one failed
+        if (auto z = equality_level_qp(space, C, level.lb - Ax0)) return {z, FALLBACK};
+    }
+    if (!opt.fallback) return {std::nullopt, exitflag};
+    H.diagonal().head(r).setZero();
+    auto yi = interior_point(opt, H, Aqp, lo, hi);
+    if (!yi) return {std::nullopt, exitflag};
+    return {Vec(yi->head(r)), FALLBACK};
+}
+
+// min ½‖z‖² s.t. the level's rows and the held ones as constraints (a level known feasible).
+std::optional<Vec> constrained_point(Subspace& space, const Level& level) {
+    Mat C = space.on_free(level.A);
+    Vec Ax0 = level.A * space.x0;
+    const int m = level.rows();
+    Subspace::Held held = space.has_held() ? space.held_rows() : Subspace::Held{RowMat(0, C.cols()), Vec(0), Vec(0)};
+    const int rows = m + static_cast<int>(held.A.rows());
+    RowMat A(rows, C.cols());
+    A.topRows(m) = C;
+    A.bottomRows(held.A.rows()) = held.A;
+    Vec lo(rows), hi(rows);
+    lo.head(m) = (level.lb - Ax0).cwiseMax(-BIG);
+    hi.head(m) = (level.ub - Ax0).cwiseMin(BIG);
+    lo.tail(held.A.rows()) = held.lo;
+    hi.tail(held.A.rows()) = held.hi;
+    std::vector<int> sense = equality_sense(lo, hi);
+    const int r = space.free();
+    Mat I = Mat::Identity(r, r);
+    Vec f = Vec::Zero(r), z;
+    if (daqp_solve(I, f, A, hi, lo, sense, 1e-10, z) < 1) return std::nullopt;
+    Vec Ax = A * z;
+    for (int i = 0; i < rows; ++i) {
+        double tol = FEASIBILITY_TOL * (1.0 + std::abs(Ax[i]));
+        if (!(Ax[i] >= lo[i] - tol && Ax[i] <= hi[i] + tol)) return std::nullopt;
+    }
+    return z;
+}
+
+// ---------------------------------------------------------------------------------------------------
+// The cascade
+
+// The consecutive undamped all-equality levels starting at k.
+std::vector<const Level*> equality_run(const std::vector<Level>& levels, size_t k) {
+    std::vector<const Level*> run;
+    for (size_t j = k; j < levels.size(); ++j) {
+        const Level& level = levels[j];
+        if (level.rows() == 0 || !level.all_equality || level.damping > 0) break;
+        run.push_back(&level);
+    }
+    return run;
+}
+
+// Consecutive equality levels solved by one QR when they are compatible (each is met exactly);
+// false, with nothing changed, when they conflict.
+bool solve_jointly(Subspace& space, const std::vector<const Level*>& group, int n) {
+    int total = 0;
+    for (auto* level : group) total += level->rows();
+    RowMat A(total, n);
+    Vec b(total);
+    int at = 0;
+    for (auto* level : group) {
+        A.middleRows(at, level->rows()) = level->A;
+        b.segment(at, level->rows()) = level->lb;
+        at += level->rows();
+    }
+    Nullspace N(space.on_free(A));
+    Vec x_try = space.point(N.least_squares(b - A * space.x0, 0.0));
+    for (auto* level : group)
+        if ((level->A * x_try - level->lb).norm() > 1e-9 * (1.0 + level->lb.norm())) return false;
+    if (!space.held_satisfied(x_try)) return false;
+    space.x0 = x_try;
+    space.restrict(N);
+    return true;
+}
+
+// min ‖x0 + Z z‖ over the held rows; (x, true), or (x0, false) where daqp failed at every tolerance
+// (x0 is already lexicographically optimal: only the least-norm tie-break is lost).
+std::pair<Vec, bool> least_norm(Subspace& space) {
+    const int r = space.free();
+    if (r == 0) return {space.x0, true};
+    Vec Ztx = space.Zt(space.x0);
+    Vec x_proj = space.x0 - space.along(Ztx);
+    if (space.held_satisfied(x_proj)) return {x_proj, true};
+    auto held = space.held_rows();
+    const int rows = static_cast<int>(held.A.rows());
+    Vec lo(r + rows), hi(r + rows);
+    lo.head(r).setConstant(-BIG);
+    hi.head(r).setConstant(BIG);
+    lo.tail(rows) = held.lo;
+    hi.tail(rows) = held.hi;
+    Mat I = Mat::Identity(r, r);
+    for (double tol : {1e-10, 1e-8, 1e-6}) {
+        std::vector<int> sense(r + rows, 0);
+        Vec z;
+        if (daqp_solve(I, Ztx, held.A, hi, lo, sense, tol, z, r) >= 1 && within(held.A * z, held.lo, held.hi))
+            return {space.point(z), true};
+    }
+    return {space.x0, false};
+}
+
+struct Result {
+    Vec x;
+    int failed_level = -1, failed_exitflag = 0;
+    Counters count;
+    bool least_norm = true;
+};
+
+Result solve(const std::vector<Level>& levels, int n, const Options& opt) {
+    Subspace space(n);
+    Counters count;
+    Result result;
+    int merged_until = -1;
+    bool try_merge = true;
+    for (int k = 0; k < static_cast<int>(levels.size()); ++k) {
+        const Level& level = levels[k];
+        if (level.rows() == 0 || space.free() == 0 || k <= merged_until) continue;
+        Mat C;
+        std::optional<Nullspace> nullspace;   // an equality level's, where the least-squares step made it
+        if (level.all_equality) {
+            C = space.on_free(level.A);
+            if (C.cwiseAbs().maxCoeff() <= RANK_TOL * std::max(1.0, level.abs_max)) continue;   // settled
+            // Only the leading run of equality levels is tried jointly (dynamics + contacts, always
+            // compatible); task levels below usually conflict, and a failed try costs one QR.
+            auto group = try_merge ? equality_run(levels, k) : std::vector<const Level*>{};
+            if (group.size() > 1) {
+                int total = 0;
+                for (auto* g : group) total += g->rows();
+                if (total <= space.free() && solve_jointly(space, group, n)) {
+                    merged_until = k + static_cast<int>(group.size()) - 1;
+                    try_merge = false;
+                    continue;
+                }
+            }
+            try_merge = false;
+            nullspace.emplace(C);
+            Vec x_try = space.point(nullspace->least_squares(level.lb - level.A * space.x0, level.damping));
+            if (space.held_satisfied(x_try)) {
+                space.x0 = x_try;
+                space.restrict(*nullspace);
+                continue;
+            }
+        } else {
+            Vec w = level.violation(space.x0);
+            if ((w.array() <= FEASIBILITY_TOL).all()) {
+                space.hold_inequalities(select_rows(level.A, level.eq, false), select(level.lb, level.eq, false),
+                                        select(level.ub, level.eq, false));
+                space.fix_rows(select_rows(level.A, level.eq, true));
+                continue;
+            }
+            C = space.on_free(level.A);
+        }
+        const bool forced_failure =
+            std::find(opt.failing_levels.begin(), opt.failing_levels.end(), k) != opt.failing_levels.end();
+        std::optional<Vec> z;
+        int exitflag = -1;
+        if (!forced_failure) {
+            // A level known feasible is met as constraints first; the slack QP where that fails.
+            if (level.feasible) z = constrained_point(space, level);
+            if (!z) {
+                LevelAnswer answer = level_qp(space, level, C, opt, count);
+                z = answer.z;
+                exitflag = answer.exitflag;
+                count.fallbacks += exitflag == FALLBACK;
+            }
+        }
+        ++count.qp_solves;
+        if (!z) {
+            // Held where the levels above left it (no lower level worsens it); the cascade goes on.
+            if (result.failed_level < 0) {
+                result.failed_level = k;
+                result.failed_exitflag = exitflag;
+            }
+            space.hold_inequalities(select_rows(level.A, level.eq, false), select(level.lb, level.eq, false),
+                                    select(level.ub, level.eq, false));
+            space.fix_rows(select_rows(level.A, level.eq, true));
+            continue;
+        }
+        space.x0 = space.point(*z);
+        space.include_x0();
+        if (nullspace) {   // an equality level: all its rows fixed, on the Z its QR was taken on
+            space.restrict(*nullspace);
+            continue;
+        }
+        Mask fixed = level.rows_to_fix(space.x0);
+        space.hold_inequalities(select_rows(level.A, fixed, false), select(level.lb, fixed, false),
+                                select(level.ub, fixed, false));
+        space.fix_rows(select_rows(level.A, fixed, true));
+    }
+    auto [x, least] = least_norm(space);
+    result.x = x;
+    result.least_norm = least;
+    result.count = count;
+    return result;
+}
+
+using Array = py::array_t<double, py::array::c_style | py::array::forcecast>;
+using BoolArray = py::array_t<bool, py::array::c_style | py::array::forcecast>;
+
+// The cascade on the levels (each restricted to the rows its mask keeps, where it has one), and per level
+// A x and the violation of every row, kept or not, at the answer.
+py::dict solve_py(const std::vector<Array>& As, const std::vector<Vec>& lbs, const std::vector<Vec>& ubs,
+                  const std::vector<double>& dampings, const std::vector<bool>& feasibles,
+                  const std::vector<std::optional<BoolArray>>& keeps, int n, bool fallback,
+                  py::object interior_point, int ldp_min_rows, std::vector<int> failing_levels) {
+    const size_t count = As.size();
+    if (lbs.size() != count || ubs.size() != count || dampings.size() != count || feasibles.size() != count ||
+        keeps.size() != count)
+        throw std::invalid_argument("one entry per level is needed in every list");
+    std::vector<Level> levels;
+    levels.reserve(count);
+    for (size_t k = 0; k < count; ++k) {
+        const Array& A = As[k];
+        const int m = A.ndim() == 2 ? static_cast<int>(A.shape(0)) : -1;
+        if (m < 0 || (m > 0 && A.shape(1) != n) || lbs[k].size() != m || ubs[k].size() != m ||
+            (keeps[k] && keeps[k]->size() != m))
+            throw std::invalid_argument("level " + std::to_string(k) + ": A, lb, ub and the row mask do not match");
+        const bool* keep = keeps[k] ? keeps[k]->data() : nullptr;
+        levels.emplace_back(m ? A.data() : nullptr, m, n, lbs[k], ubs[k], dampings[k], feasibles[k], keep);
+    }
+    Result result = solve(levels, n, Options{fallback, std::move(interior_point), ldp_min_rows, std::move(failing_levels)});
+    py::list values, slacks;
+    for (size_t k = 0; k < count; ++k) {
+        const int m = static_cast<int>(As[k].shape(0));
+        Vec Ax = m ? Vec(Eigen::Map<const RowMat>(As[k].data(), m, n) * result.x) : Vec(0);
+        values.append(Ax);
+        slacks.append(Vec((lbs[k] - Ax).cwiseMax(Ax - ubs[k]).cwiseMax(0.0)));
+    }
+    py::dict out;
+    out["x"] = result.x;
+    out["values"] = values;
+    out["slacks"] = slacks;
+    out["failed_level"] = result.failed_level < 0 ? py::object(py::none()) : py::int_(result.failed_level);
+    out["failed_exitflag"] = result.failed_exitflag;
+    out["qp_solves"] = result.count.qp_solves;
+    out["fallbacks"] = result.count.fallbacks;
+    out["least_distance"] = result.count.least_distance;
+    out["least_norm"] = result.least_norm;
+    return out;
+}
+
+// daqp's C API from the extension module that `import daqp` loaded, and a check of the struct layout.
+void bind_daqp() {
+    std::string path = py::module_::import("daqp").attr("__file__").cast<std::string>();
+    void* handle = dlopen(path.c_str(), RTLD_NOW | RTLD_NOLOAD);
+    if (!handle) handle = dlopen(path.c_str(), RTLD_NOW | RTLD_LOCAL);
+    if (!handle) throw std::runtime_error("cannot open daqp's library " + path + ": " + dlerror());
+    daqp_quadprog = reinterpret_cast<daqp_quadprog_fn>(dlsym(handle, "daqp_quadprog"));
+    daqp_default_settings = reinterpret_cast<daqp_default_settings_fn>(dlsym(handle, "daqp_default_settings"));
+    if (!daqp_quadprog || !daqp_default_settings)
+        throw std::runtime_error(path + " does not export daqp_quadprog / daqp_default_settings (daqp 0.11.0 does)");
+    // min ½‖y‖² − y₀ s.t. y₀ + y₁ = 0.5 and y₁ >= 0.1: y = (0.4, 0.1).
+    Mat H = Mat::Identity(2, 2);
+    Vec f(2), bu(2), bl(2), y;
+    f << -1.0, 0.0;
+    RowMat A(2, 2);
+    A << 1.0, 1.0, 0.0, 1.0;
+    bu << 0.5, BIG;
+    bl << 0.5, 0.1;
+    std::vector<int> sense{5, 0};
+    int flag = daqp_solve(H, f, A, bu, bl, sense, 1e-10, y);
+    if (flag < 1 || std::abs(y[0] - 0.4) > 1e-9 || std::abs(y[1] - 0.1) > 1e-9)
+        throw std::runtime_error("daqp's C API at " + path + " does not answer as daqp 0.11.0 does "
+                                 "(pyproject.toml pins daqp==0.11.0): exit flag " + std::to_string(flag));
+}
+
+}  // namespace
+
+PYBIND11_MODULE(_cascade, m) {
+    m.doc() = "The fast HQP cascade (see dynamimic.hqp.cascade).";
+    bind_daqp();
+    m.def("solve", &solve_py, py::arg("As"), py::arg("lbs"), py::arg("ubs"), py::arg("dampings"),
+          py::arg("feasibles"), py::arg("keeps"), py::arg("n"), py::arg("fallback"), py::arg("interior_point"),
+          py::arg("ldp_min_rows"), py::arg("failing_levels"));
+    m.def("timing", [] { return py::dict(py::arg("daqp") = timing.daqp, py::arg("factorisations") = timing.factorisations); },
+          "Seconds spent so far in daqp and in the factorisations (QR, Cholesky, reflectors).");
+    m.def("reset_timing", [] { timing = Timing{}; });
+}
