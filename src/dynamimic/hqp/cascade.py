@@ -52,18 +52,33 @@ _PIQP_SETTINGS = {"eps_abs": 1e-8, "eps_rel": 0.0, "eps_primal_inf": 1e-12, "eps
                   "check_duality_gap": False, "max_iter": 250}
 
 
-def solve(levels: list[Level], n: int | None = None, fallback: bool = True,
-          rows: list[np.ndarray | None] | None = None) -> Solution:
+def solve(levels: list[Level], n: int | None = None, fallback: bool = True) -> Solution:
     """The cascade (module docstring). `fallback=False` leaves out the PIQP fallback: a level where
-    daqp fails is then a solver failure at once (WorkingSetSolver first tries its screened rows so: a
-    PIQP solve costs 5-90 ms, where daqp on all rows often succeeds in a few ms). `rows`: per level,
-    None or a mask of the rows to solve with (the others are left out of the solve, as if the level
-    had only the kept rows); the slacks and values are of every row, at the answer."""
+    daqp fails is then a solver failure at once."""
     n = check_levels(levels, n)
-    out = _cascade.solve([lvl.A for lvl in levels], [lvl.lb for lvl in levels], [lvl.ub for lvl in levels],
-                         [lvl.damping for lvl in levels], [lvl.feasible for lvl in levels],
-                         rows or [None] * len(levels), n, fallback, _interior_point, LDP_MIN_ROWS,
-                         list(SIMULATED_FAILURES))
+    out = _cascade.solve(*_arguments(levels), n, fallback, _interior_point, LDP_MIN_ROWS, list(SIMULATED_FAILURES))
+    return _solution(out)
+
+
+def solve_screened(levels: list[Level], n: int, keeps: list[np.ndarray | None],
+                   max_rounds: int) -> tuple[Solution, list[np.ndarray | None]]:
+    """The cascade with inequality rows screened out (WorkingSetSolver, screening.py): `keeps` gives per
+    level None (not screened) or the rows to solve with first. Returns the full hierarchy's answer and,
+    per screened level, the rows active at it (empty after a failure)."""
+    n = check_levels(levels, n)
+    out = _cascade.screened_solve(*_arguments(levels), keeps, n, max_rounds, _interior_point, LDP_MIN_ROWS,
+                                  list(SIMULATED_FAILURES))
+    solution = _solution(out)
+    solution.info["screening_rounds"] = out["rounds"]
+    return solution, out["active"]
+
+
+def _arguments(levels: list[Level]) -> tuple[list, ...]:
+    return ([lvl.A for lvl in levels], [lvl.lb for lvl in levels], [lvl.ub for lvl in levels],
+            [lvl.damping for lvl in levels], [lvl.feasible for lvl in levels])
+
+
+def _solution(out: dict) -> Solution:
     info = {key: out[key] for key in ("qp_solves", "fallbacks", "least_distance", "least_norm")}
     failed = out["failed_level"]
     status, message = "optimal", ""

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from . import _cascade
 
 # Rows whose violation is below this (in the units of the row) count as satisfied.
 FEASIBILITY_TOL = 1e-9
@@ -54,36 +55,25 @@ class Level:
         m = self.A.shape[0]
         if self.lb.shape != (m,) or self.ub.shape != (m,):
             raise HqpInputError(f"{self._label}: A has {m} rows but lb has {self.lb.size} and ub {self.ub.size}")
-        # One reduction per array on the usual path (this runs for every level of every control step):
-        # a sum is finite only if every entry is (finite entries of a QP never reach 1e308).
-        if not math.isfinite(self.A.sum()) and not np.isfinite(self.A).all():
-            raise HqpInputError(f"{self._label}: A contains NaN or inf")
-        eq = self.lb == self.ub
-        if not (eq.all() and math.isfinite(self.lb.sum())):   # finite equalities (most levels) pass these
-            self._check_bounds(m)
-        self._set_row_kinds(eq)
+        self.A = np.ascontiguousarray(self.A)
+        problem, row, is_equality, all_equality = _cascade.check_level(self.A, self.lb, self.ub)
+        if problem:
+            raise HqpInputError(f"{self._label}: {self._problem(problem, row)}")
+        self._set_row_kinds(is_equality, all_equality)
 
-    def _check_bounds(self, m: int) -> None:
-        """lb <= ub, no NaN, no row that can never hold (lb = +inf or ub = −inf)."""
-        if not (self.lb <= self.ub).all():
-            if np.isnan(self.lb).any() or np.isnan(self.ub).any():
-                raise HqpInputError(f"{self._label}: lb or ub contains NaN")
-            bad = int(np.flatnonzero(self.lb > self.ub)[0])
-            raise HqpInputError(f"{self._label}: lb > ub in row {bad} ({self.lb[bad]} > {self.ub[bad]})")
-        if m and (self.lb.max() == np.inf or self.ub.min() == -np.inf):
-            raise HqpInputError(f"{self._label}: a row bounded by lb = +inf or ub = -inf can never hold")
+    def _problem(self, code: int, row: int) -> str:
+        """What check_level found (native/cascade.cpp)."""
+        if code == 1:
+            return "A contains NaN or inf"
+        if code == 2:
+            return "lb or ub contains NaN"
+        if code == 3:
+            return f"lb > ub in row {row} ({self.lb[row]} > {self.ub[row]})"
+        return f"a row bounded by lb = +inf or ub = -inf can never hold (row {row})"
 
     @property
     def _label(self) -> str:
         return f"level {self.name!r}" if self.name else "level"
-
-    def subset(self, rows: np.ndarray) -> "Level":
-        """The level restricted to some rows (no re-validation: the rows were checked)."""
-        sub = object.__new__(Level)
-        sub.A, sub.lb, sub.ub, sub.name = self.A[rows], self.lb[rows], self.ub[rows], self.name
-        sub.damping, sub.feasible = self.damping, self.feasible
-        sub._set_row_kinds(self.is_equality[rows])
-        return sub
 
     @classmethod
     def equality(cls, A, b, name: str = "", damping: float = 0.0) -> "Level":
@@ -101,11 +91,11 @@ class Level:
             self._abs_max = float(np.abs(self.A).max()) if self.A.size else 0.0
         return self._abs_max
 
-    def _set_row_kinds(self, is_equality: np.ndarray) -> None:
+    def _set_row_kinds(self, is_equality: np.ndarray, all_equality: bool) -> None:
         """is_equality (read-only: per row, lb == ub) and all_equality, kept: the solvers ask for them many
         times per solve, and a level's rows never change once made."""
         is_equality.setflags(write=False)
-        self.is_equality, self.all_equality = is_equality, bool(is_equality.all())
+        self.is_equality, self.all_equality = is_equality, all_equality
         self._abs_max = None
 
     def violation(self, x: np.ndarray) -> np.ndarray:

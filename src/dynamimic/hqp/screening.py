@@ -12,14 +12,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from .cascade import solve
-from .levels import FEASIBILITY_TOL, Level, Solution
-
-_ACTIVE_TOL = 1e-7  # relative: a row within this of a bound counts as active for the next solve
+from .cascade import solve_screened
+from .levels import Level, Solution
 
 
 class WorkingSetSolver:
-    """Keeps, per level name and size, the inequality rows to include in the next solve."""
+    """Keeps, per level name and size, the inequality rows to include in the next solve (those active at
+    the last one, within 1e-7 relative of a bound); the rounds run in the compiled cascade
+    (native/cascade.cpp, screened_solve): a left-out row violated by more than 1e-9 (1 + |A x|) is added
+    back, every row after `max_rounds` rounds, and a screened solve that fails is redone on every row
+    with the PIQP fallback."""
 
     def __init__(self, max_rounds: int = 8):
         self.max_rounds = max_rounds
@@ -27,41 +29,10 @@ class WorkingSetSolver:
 
     def solve(self, levels: list[Level], n: int) -> Solution:
         # Only levels with inequality rows are screened (equality rows are always in).
-        screened = [k for k, lvl in enumerate(levels) if not lvl.all_equality]
-        keeps = {k: self._keep.get((levels[k].name, levels[k].rows), levels[k].is_equality) | levels[k].is_equality
-                 for k in screened}
-        rounds = 0
-        while True:
-            rounds += 1
-            rows: list[np.ndarray | None] = [None] * len(levels)
-            for k in screened:
-                if not keeps[k].all():
-                    rows[k] = keeps[k]
-            sol = solve(levels, n, fallback=False, rows=rows)
-            if not sol.ok:
-                # Without screening, and with the PIQP fallback: the answer is then the full hierarchy's up
-                # to the failed level (the screened one's may break a row it left out), and daqp often
-                # solves on all rows what it called infeasible on the screened ones (05_12 at 3.7 s).
-                sol = solve(levels, n)
-                if not sol.ok:
-                    sol.info["screening_rounds"] = rounds
-                return sol
-            added = False
-            for k in screened:
-                lvl, keep, Ax = levels[k], keeps[k], sol.values[k]
-                tol = FEASIBILITY_TOL * (1 + np.abs(Ax))
-                violated = ~keep & ((Ax < lvl.lb - tol) | (Ax > lvl.ub + tol))
-                if violated.any():
-                    keep |= violated
-                    added = True
-            if not added:
-                break
-            if rounds >= self.max_rounds:  # give up screening: every row
-                keeps = {k: np.ones(levels[k].rows, dtype=bool) for k in screened}
-        for k in screened:
-            lvl, Ax = levels[k], sol.values[k]
-            tol = _ACTIVE_TOL * (1 + np.abs(Ax))
-            self._keep[(lvl.name, lvl.rows)] = (Ax <= lvl.lb + tol) | (Ax >= lvl.ub - tol)
-        # The slacks are of every row: the rows left out hold at x (checked above).
-        sol.info["screening_rounds"] = rounds
+        keeps = [None if lvl.all_equality else self._keep.get((lvl.name, lvl.rows), lvl.is_equality) | lvl.is_equality
+                 for lvl in levels]
+        sol, active = solve_screened(levels, n, keeps, self.max_rounds)
+        for lvl, rows in zip(levels, active):
+            if rows is not None:
+                self._keep[(lvl.name, lvl.rows)] = rows
         return sol

@@ -34,6 +34,7 @@ namespace {
 // Tolerances: the same as the Python side's (cascade.py and levels.py), which documents them.
 constexpr double FEASIBILITY_TOL = 1e-9;
 constexpr double VIOLATED_TOL = 1e-6;
+constexpr double ACTIVE_TOL = 1e-7;   // screening: a row within this (relative) of a bound is kept next time
 constexpr double RANK_TOL = 1e-9;
 constexpr double EPS_Z = 1e-8;
 constexpr double EPS_LADDER[] = {EPS_Z, 1e-6, 1e-4};
@@ -73,7 +74,7 @@ RowMat kept_rows(const double* a, int m, int n, const bool* keep) {
     return out;
 }
 
-Vec kept_entries(const Vec& v, const bool* keep) {
+Vec kept_entries(const Eigen::Ref<const Vec>& v, const bool* keep) {
     if (!keep) return v;
     std::vector<double> out;
     for (int i = 0; i < v.size(); ++i)
@@ -91,8 +92,8 @@ struct Level {
     bool all_equality;
     double abs_max;
 
-    Level(const double* a, int m, int n, const Vec& lb_, const Vec& ub_, double damping_, bool feasible_,
-          const bool* keep)
+    Level(const double* a, int m, int n, const Eigen::Ref<const Vec>& lb_, const Eigen::Ref<const Vec>& ub_,
+          double damping_, bool feasible_, const bool* keep)
         : storage(keep ? kept_rows(a, m, n, keep) : RowMat()),
           A(keep ? storage.data() : a, keep ? storage.rows() : m, n),
           lb(kept_entries(lb_, keep)), ub(kept_entries(ub_, keep)), damping(damping_), feasible(feasible_),
@@ -649,46 +650,182 @@ Result solve(const std::vector<Level>& levels, int n, const Options& opt) {
 using Array = py::array_t<double, py::array::c_style | py::array::forcecast>;
 using BoolArray = py::array_t<bool, py::array::c_style | py::array::forcecast>;
 
-// The cascade on the levels (each restricted to the rows its mask keeps, where it has one), and per level
-// A x and the violation of every row, kept or not, at the answer.
-py::dict solve_py(const std::vector<Array>& As, const std::vector<Vec>& lbs, const std::vector<Vec>& ubs,
-                  const std::vector<double>& dampings, const std::vector<bool>& feasibles,
-                  const std::vector<std::optional<BoolArray>>& keeps, int n, bool fallback,
+// The levels as Python hands them (cascade.py's _arguments), checked once.
+struct Hierarchy {
+    const std::vector<Array>& As;
+    const std::vector<Array>& lbs;
+    const std::vector<Array>& ubs;
+    const std::vector<double>& dampings;
+    const std::vector<bool>& feasibles;
+    int n;
+
+    size_t size() const { return As.size(); }
+    int rows(size_t k) const { return static_cast<int>(lbs[k].size()); }
+
+    void check() const {
+        const size_t count = size();
+        if (lbs.size() != count || ubs.size() != count || dampings.size() != count || feasibles.size() != count)
+            throw std::invalid_argument("one entry per level is needed in every list");
+        for (size_t k = 0; k < count; ++k) {
+            const int m = rows(k);
+            if (As[k].ndim() != 2 || As[k].shape(0) != m || (m > 0 && As[k].shape(1) != n) || ubs[k].size() != m)
+                throw std::invalid_argument("level " + std::to_string(k) + ": A, lb and ub do not match");
+        }
+    }
+
+    // Each level restricted to the rows its mask keeps (nullptr: all).
+    std::vector<Level> levels(const std::vector<const bool*>& keeps) const {
+        std::vector<Level> out;
+        out.reserve(size());
+        for (size_t k = 0; k < size(); ++k) {
+            const int m = rows(k);
+            out.emplace_back(m ? As[k].data() : nullptr, m, n, Eigen::Map<const Vec>(lbs[k].data(), m),
+                             Eigen::Map<const Vec>(ubs[k].data(), m), dampings[k], feasibles[k], keeps[k]);
+        }
+        return out;
+    }
+
+    Vec values(size_t k, const Vec& x) const {   // A x over every row of level k
+        const int m = rows(k);
+        return m ? Vec(Eigen::Map<const RowMat>(As[k].data(), m, n) * x) : Vec(0);
+    }
+
+    // The answer, with per level A x and the violation of every row (kept or not) at it.
+    py::dict outputs(const Result& result) const {
+        py::list values_out, slacks;
+        for (size_t k = 0; k < size(); ++k) {
+            Vec Ax = values(k, result.x);
+            Eigen::Map<const Vec> lb(lbs[k].data(), rows(k)), ub(ubs[k].data(), rows(k));
+            slacks.append(Vec((lb - Ax).cwiseMax(Ax - ub).cwiseMax(0.0)));
+            values_out.append(std::move(Ax));
+        }
+        py::dict out;
+        out["x"] = result.x;
+        out["values"] = values_out;
+        out["slacks"] = slacks;
+        out["failed_level"] = result.failed_level < 0 ? py::object(py::none()) : py::int_(result.failed_level);
+        out["failed_exitflag"] = result.failed_exitflag;
+        out["qp_solves"] = result.count.qp_solves;
+        out["fallbacks"] = result.count.fallbacks;
+        out["least_distance"] = result.count.least_distance;
+        out["least_norm"] = result.least_norm;
+        return out;
+    }
+};
+
+py::dict solve_py(const std::vector<Array>& As, const std::vector<Array>& lbs, const std::vector<Array>& ubs,
+                  const std::vector<double>& dampings, const std::vector<bool>& feasibles, int n, bool fallback,
                   py::object interior_point, int ldp_min_rows, std::vector<int> failing_levels) {
-    const size_t count = As.size();
-    if (lbs.size() != count || ubs.size() != count || dampings.size() != count || feasibles.size() != count ||
-        keeps.size() != count)
-        throw std::invalid_argument("one entry per level is needed in every list");
-    std::vector<Level> levels;
-    levels.reserve(count);
-    for (size_t k = 0; k < count; ++k) {
-        const Array& A = As[k];
-        const int m = A.ndim() == 2 ? static_cast<int>(A.shape(0)) : -1;
-        if (m < 0 || (m > 0 && A.shape(1) != n) || lbs[k].size() != m || ubs[k].size() != m ||
-            (keeps[k] && keeps[k]->size() != m))
-            throw std::invalid_argument("level " + std::to_string(k) + ": A, lb, ub and the row mask do not match");
-        const bool* keep = keeps[k] ? keeps[k]->data() : nullptr;
-        levels.emplace_back(m ? A.data() : nullptr, m, n, lbs[k], ubs[k], dampings[k], feasibles[k], keep);
+    Hierarchy h{As, lbs, ubs, dampings, feasibles, n};
+    h.check();
+    Options opt{fallback, std::move(interior_point), ldp_min_rows, std::move(failing_levels)};
+    return h.outputs(solve(h.levels(std::vector<const bool*>(h.size(), nullptr)), n, opt));
+}
+
+// WorkingSetSolver's screening (screening.py says why the answer is the full hierarchy's): solve with
+// the inequality rows each screened level keeps, add back the left-out rows that the answer violates,
+// again until none is (every row after max_rounds); where that fails, the full hierarchy with the PIQP
+// fallback. Also returns `rounds` and, per screened level, the rows active at the answer (the next
+// solve's keeps; none after a failure).
+py::dict screened_solve_py(const std::vector<Array>& As, const std::vector<Array>& lbs, const std::vector<Array>& ubs,
+                           const std::vector<double>& dampings, const std::vector<bool>& feasibles,
+                           const std::vector<std::optional<BoolArray>>& keeps_in, int n, int max_rounds,
+                           py::object interior_point, int ldp_min_rows, std::vector<int> failing_levels) {
+    Hierarchy h{As, lbs, ubs, dampings, feasibles, n};
+    h.check();
+    if (keeps_in.size() != h.size()) throw std::invalid_argument("one row mask (or None) per level is needed");
+    std::vector<std::vector<char>> keeps(h.size());   // per screened level, the rows solved with
+    for (size_t k = 0; k < h.size(); ++k) {
+        if (!keeps_in[k]) continue;
+        if (keeps_in[k]->size() != h.rows(k)) throw std::invalid_argument("level " + std::to_string(k) + ": the row mask does not match");
+        keeps[k].assign(keeps_in[k]->data(), keeps_in[k]->data() + h.rows(k));
     }
-    Result result = solve(levels, n, Options{fallback, std::move(interior_point), ldp_min_rows, std::move(failing_levels)});
-    py::list values, slacks;
-    for (size_t k = 0; k < count; ++k) {
-        const int m = static_cast<int>(As[k].shape(0));
-        Vec Ax = m ? Vec(Eigen::Map<const RowMat>(As[k].data(), m, n) * result.x) : Vec(0);
-        values.append(Ax);
-        slacks.append(Vec((lbs[k] - Ax).cwiseMax(Ax - ubs[k]).cwiseMax(0.0)));
+    Options opt{false, interior_point, ldp_min_rows, failing_levels};
+    Result result;
+    int rounds = 0;
+    std::vector<Vec> values(h.size());
+    while (true) {
+        ++rounds;
+        std::vector<const bool*> masks(h.size(), nullptr);
+        for (size_t k = 0; k < h.size(); ++k)
+            if (!keeps[k].empty() && std::find(keeps[k].begin(), keeps[k].end(), 0) != keeps[k].end())
+                masks[k] = reinterpret_cast<const bool*>(keeps[k].data());
+        result = solve(h.levels(masks), n, opt);
+        if (result.failed_level >= 0) {
+            // Without screening, and with the fallback: daqp often solves on all rows what it called
+            // infeasible on the screened ones (05_12 at 3.7 s).
+            opt.fallback = true;
+            result = solve(h.levels(std::vector<const bool*>(h.size(), nullptr)), n, opt);
+            py::dict out = h.outputs(result);
+            out["rounds"] = rounds;
+            out["active"] = py::list();
+            return out;
+        }
+        bool added = false;
+        for (size_t k = 0; k < h.size(); ++k) {
+            if (keeps[k].empty()) continue;
+            values[k] = h.values(k, result.x);
+            const double *lb = lbs[k].data(), *ub = ubs[k].data();
+            for (int i = 0; i < h.rows(k); ++i) {
+                const double Ax = values[k][i], tol = FEASIBILITY_TOL * (1.0 + std::abs(Ax));
+                if (!keeps[k][i] && (Ax < lb[i] - tol || Ax > ub[i] + tol)) {
+                    keeps[k][i] = 1;
+                    added = true;
+                }
+            }
+        }
+        if (!added) break;
+        if (rounds >= max_rounds)   // give up screening: every row
+            for (auto& keep : keeps) std::fill(keep.begin(), keep.end(), 1);
     }
-    py::dict out;
-    out["x"] = result.x;
-    out["values"] = values;
-    out["slacks"] = slacks;
-    out["failed_level"] = result.failed_level < 0 ? py::object(py::none()) : py::int_(result.failed_level);
-    out["failed_exitflag"] = result.failed_exitflag;
-    out["qp_solves"] = result.count.qp_solves;
-    out["fallbacks"] = result.count.fallbacks;
-    out["least_distance"] = result.count.least_distance;
-    out["least_norm"] = result.least_norm;
+    py::list active;
+    for (size_t k = 0; k < h.size(); ++k) {
+        if (keeps[k].empty()) {
+            active.append(py::none());
+            continue;
+        }
+        py::array_t<bool> rows(h.rows(k));
+        bool* r = rows.mutable_data();
+        const double *lb = lbs[k].data(), *ub = ubs[k].data();
+        for (int i = 0; i < h.rows(k); ++i) {
+            const double Ax = values[k][i], tol = ACTIVE_TOL * (1.0 + std::abs(Ax));
+            r[i] = Ax <= lb[i] + tol || Ax >= ub[i] - tol;
+        }
+        active.append(rows);
+    }
+    py::dict out = h.outputs(result);
+    out["rounds"] = rounds;
+    out["active"] = active;
     return out;
+}
+
+using RowArray = py::array_t<double, py::array::c_style | py::array::forcecast>;
+
+// One level's rows checked in one pass (Level.__post_init__, every level of every control step, where
+// numpy's reductions cost 25-30 µs a level): (problem, row, is_equality, all_equality). problem: 0 none,
+// 1 NaN or inf in A, 2 NaN in lb or ub, 3 lb > ub (in `row`), 4 lb = +inf or ub = -inf (in `row`).
+py::tuple check_level(const RowArray& A, const RowArray& lb, const RowArray& ub) {
+    const py::ssize_t m = lb.size();
+    // 0·a is 0 for a finite entry and NaN otherwise; Eigen's sum is vectorised (a loop testing
+    // std::isfinite per entry took 17 µs on 44×82)
+    if (std::isnan((Eigen::Map<const Eigen::ArrayXd>(A.data(), A.size()) * 0.0).sum()))
+        return py::make_tuple(1, 0, py::none(), false);
+    py::array_t<bool> eq(m);
+    bool* e = eq.mutable_data();
+    bool all_equality = true;
+    int problem = 0, row = 0;
+    const double *l = lb.data(), *u = ub.data();
+    for (py::ssize_t i = 0; i < m; ++i) {
+        e[i] = l[i] == u[i];
+        all_equality = all_equality && e[i];
+        int found = std::isnan(l[i]) || std::isnan(u[i]) ? 2 : l[i] > u[i] ? 3
+                    : l[i] == INFINITY || u[i] == -INFINITY ? 4 : 0;
+        if (found && (problem == 0 || found < problem)) {
+            row = static_cast<int>(i);
+            problem = found;
+        }
+    }
+    return py::make_tuple(problem, row, eq, all_equality);
 }
 
 // daqp's C API from the extension module that `import daqp` loaded, and a check of the struct layout.
@@ -722,8 +859,12 @@ PYBIND11_MODULE(_cascade, m) {
     m.doc() = "The fast HQP cascade (see dynamimic.hqp.cascade).";
     bind_daqp();
     m.def("solve", &solve_py, py::arg("As"), py::arg("lbs"), py::arg("ubs"), py::arg("dampings"),
-          py::arg("feasibles"), py::arg("keeps"), py::arg("n"), py::arg("fallback"), py::arg("interior_point"),
+          py::arg("feasibles"), py::arg("n"), py::arg("fallback"), py::arg("interior_point"),
           py::arg("ldp_min_rows"), py::arg("failing_levels"));
+    m.def("screened_solve", &screened_solve_py, py::arg("As"), py::arg("lbs"), py::arg("ubs"), py::arg("dampings"),
+          py::arg("feasibles"), py::arg("keeps"), py::arg("n"), py::arg("max_rounds"), py::arg("interior_point"),
+          py::arg("ldp_min_rows"), py::arg("failing_levels"));
+    m.def("check_level", &check_level, py::arg("A"), py::arg("lb"), py::arg("ub"));
     m.def("timing", [] { return py::dict(py::arg("daqp") = timing.daqp, py::arg("factorisations") = timing.factorisations); },
           "Seconds spent so far in daqp and in the factorisations (QR, Cholesky, reflectors).");
     m.def("reset_timing", [] { timing = Timing{}; });
