@@ -56,23 +56,25 @@ def stats(times_s) -> dict:
 class StepParts:
     """Times of the parts of every control step, by wrapping their methods for one run: Pinocchio's terms
     (InverseDynamics.update), building the levels (.levels), the HQP (WorkingSetSolver.solve); and inside
-    the HQP, the compiled cascade's time (hqp._cascade.solve) split into daqp, the factorisations (QR,
+    the HQP, the compiled cascade's time (hqp._cascade's solve and screened_solve) split into daqp, the factorisations (QR,
     Cholesky, reflectors: the cascade's own timers) and the rest of it, the remainder being Python
     (screening, level checks)."""
 
     PARTS = {"pinocchio": (InverseDynamics, "update"), "levels": (InverseDynamics, "levels"),
              "hqp": (WorkingSetSolver, "solve")}
+    COMPILED = ("solve", "screened_solve")
 
     def __enter__(self) -> "StepParts":
         self.times = {name: [] for name in self.PARTS}
-        self.compiled = 0.0   # seconds in _cascade.solve, summed over the control steps' HQP solves
+        self.compiled = 0.0   # seconds in the compiled cascade, summed over the control steps' HQP solves
         self.native = {"daqp": 0.0, "factorisations": 0.0}
         self._in_hqp = False
         self._real = {(cls, attr): getattr(cls, attr) for cls, attr in self.PARTS.values()}
-        self._real[cascade._cascade, "solve"] = cascade._cascade.solve
         for name, (cls, attr) in self.PARTS.items():
             setattr(cls, attr, self._timed(self._real[cls, attr], self.times[name].append, name == "hqp"))
-        cascade._cascade.solve = self._timed(self._real[cascade._cascade, "solve"], self._add_compiled)
+        for attr in self.COMPILED:
+            self._real[cascade._cascade, attr] = getattr(cascade._cascade, attr)
+            setattr(cascade._cascade, attr, self._timed(self._real[cascade._cascade, attr], self._add_compiled))
         return self
 
     def _add_compiled(self, seconds: float) -> None:
