@@ -52,11 +52,10 @@ _PIQP_SETTINGS = {"eps_abs": 1e-8, "eps_rel": 0.0, "eps_primal_inf": 1e-12, "eps
                   "check_duality_gap": False, "max_iter": 250}
 
 
-def solve(levels: list[Level], n: int | None = None, fallback: bool = True) -> Solution:
-    """The cascade (module docstring). `fallback=False` leaves out the PIQP fallback: a level where
-    daqp fails is then a solver failure at once."""
+def solve(levels: list[Level], n: int | None = None) -> Solution:
+    """The cascade (module docstring)."""
     n = check_levels(levels, n)
-    out = _cascade.solve(*_arguments(levels), n, fallback, _interior_point, LDP_MIN_ROWS, list(SIMULATED_FAILURES))
+    out = _cascade.solve(*_arguments(levels), n, True, _interior_point, LDP_MIN_ROWS, list(SIMULATED_FAILURES))
     return _solution(out)
 
 

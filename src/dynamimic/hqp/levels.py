@@ -8,8 +8,6 @@ import numpy as np
 
 from . import _cascade
 
-# Rows whose violation is below this (in the units of the row) count as satisfied.
-FEASIBILITY_TOL = 1e-9
 # A row violated by more than this at a level's optimum is fixed at its value for the levels below; a
 # smaller violation is QP round-off on an active row, which stays an inequality (widened to hold it).
 VIOLATED_TOL = 1e-6  # relative: times (1 + |A x|)
@@ -59,7 +57,9 @@ class Level:
         problem, row, is_equality, all_equality = _cascade.check_level(self.A, self.lb, self.ub)
         if problem:
             raise HqpInputError(f"{self._label}: {self._problem(problem, row)}")
-        self._set_row_kinds(is_equality, all_equality)
+        # per row lb == ub (read-only), and whether all are: kept, since a level's rows never change
+        is_equality.setflags(write=False)
+        self.is_equality, self.all_equality = is_equality, all_equality
 
     def _problem(self, code: int, row: int) -> str:
         """What check_level found (native/cascade.cpp)."""
@@ -83,20 +83,6 @@ class Level:
     @property
     def rows(self) -> int:
         return self.A.shape[0]
-
-    @property
-    def abs_max(self) -> float:
-        """The largest |entry| of A (0 for no rows), computed once."""
-        if self._abs_max is None:
-            self._abs_max = float(np.abs(self.A).max()) if self.A.size else 0.0
-        return self._abs_max
-
-    def _set_row_kinds(self, is_equality: np.ndarray, all_equality: bool) -> None:
-        """is_equality (read-only: per row, lb == ub) and all_equality, kept: the solvers ask for them many
-        times per solve, and a level's rows never change once made."""
-        is_equality.setflags(write=False)
-        self.is_equality, self.all_equality = is_equality, all_equality
-        self._abs_max = None
 
     def violation(self, x: np.ndarray) -> np.ndarray:
         """w: how much each row is violated at x (0 where it holds)."""

@@ -31,16 +31,23 @@ using Mask = std::vector<bool>;
 
 namespace {
 
-// Tolerances: the same as the Python side's (cascade.py and levels.py), which documents them.
+// Rows whose violation is below this (in the units of the row, relative: times 1 + |A x|) hold.
 constexpr double FEASIBILITY_TOL = 1e-9;
+// A row violated by more than this at a level's optimum is fixed at its value for the levels below; a
+// smaller violation is QP round-off on an active row, which stays an inequality (levels.py's
+// Level.rows_to_fix, which the reference cascade uses, has the same rule).
 constexpr double VIOLATED_TOL = 1e-6;
 constexpr double ACTIVE_TOL = 1e-7;   // screening: a row within this (relative) of a bound is kept next time
-constexpr double RANK_TOL = 1e-9;
-constexpr double EPS_Z = 1e-8;
-constexpr double EPS_LADDER[] = {EPS_Z, 1e-6, 1e-4};
+constexpr double RANK_TOL = 1e-9;     // the pivoted R's diagonal above this · max(1, |R_00|)
+constexpr double EPS_Z = 1e-8;        // the QPs' proximal term ε‖z‖² (slacks have unit weight)
+constexpr double EPS_LADDER[] = {EPS_Z, 1e-6, 1e-4};   // retried on a solver failure
+// (ε, daqp's primal tolerance) for the slack QP of a level: the ε ladder, then a looser tolerance inside
+// daqp (the answer is still checked to 1e-7 by `within`). At a degenerate vertex (05_02's single-support
+// posture level: 12 force bounds active on 10 free variables, of rank 9) daqp reports the QP infeasible
+// whatever ε; the looser tolerance solved 22 of 40 such captured QPs, where the rest fall to PIQP.
 constexpr double QP_LADDER[][2] = {{EPS_Z, 1e-10}, {1e-6, 1e-10}, {1e-4, 1e-10}, {EPS_Z, 1e-6}};
-constexpr double BIG = 1e30;
-constexpr int FALLBACK = 100;
+constexpr double BIG = 1e30;          // daqp's infinity
+constexpr int FALLBACK = 100;         // exit code marking a level solved by a fallback (w eliminated, or PIQP)
 
 daqp_quadprog_fn daqp_quadprog = nullptr;
 daqp_default_settings_fn daqp_default_settings = nullptr;
