@@ -106,7 +106,6 @@ class Solution:
     failed_level: int | None = None   # the level where the QP solver failed, if any
     message: str = ""
     info: dict = field(default_factory=dict)
-    values: list[np.ndarray] | None = None   # per level: A x (WorkingSetSolver's screening reads them)
 
     @property
     def ok(self) -> bool:
@@ -124,9 +123,7 @@ class Solution:
 
 def make_solution(levels: list[Level], x: np.ndarray, status: str = "optimal", failed: int | None = None,
                   message: str = "", info: dict | None = None) -> Solution:
-    values = [lvl.A @ x for lvl in levels]
-    slacks = [np.maximum(0.0, np.maximum(lvl.lb - Ax, Ax - lvl.ub)) for lvl, Ax in zip(levels, values)]
-    return Solution(x, slacks, status, failed, message, info or {}, values)
+    return Solution(x, [lvl.violation(x) for lvl in levels], status, failed, message, info or {})
 
 
 def check_levels(levels: list[Level], n: int | None) -> int:

@@ -697,18 +697,16 @@ struct Hierarchy {
         return m ? Vec(Eigen::Map<const RowMat>(As[k].data(), m, n) * x) : Vec(0);
     }
 
-    // The answer, with per level A x and the violation of every row (kept or not) at it.
+    // The answer, with per level the violation of every row (kept or not) at it.
     py::dict outputs(const Result& result) const {
-        py::list values_out, slacks;
+        py::list slacks;
         for (size_t k = 0; k < size(); ++k) {
             Vec Ax = values(k, result.x);
             Eigen::Map<const Vec> lb(lbs[k].data(), rows(k)), ub(ubs[k].data(), rows(k));
             slacks.append(Vec((lb - Ax).cwiseMax(Ax - ub).cwiseMax(0.0)));
-            values_out.append(std::move(Ax));
         }
         py::dict out;
         out["x"] = result.x;
-        out["values"] = values_out;
         out["slacks"] = slacks;
         out["failed_level"] = result.failed_level < 0 ? py::object(py::none()) : py::int_(result.failed_level);
         out["failed_exitflag"] = result.failed_exitflag;
