@@ -16,28 +16,30 @@ from ..robot.model import RobotModel
 
 
 def dynamics_residuals(motion, robot: RobotModel) -> np.ndarray:
-    """Per step, max |rnea(q, v, a, f_ext) − (0, τ)| in N·m (N on the free flyer's linear rows)."""
+    """Per step, max |rnea(q, v, a, f_ext) − (0, τ)| in N·m (N on the free flyer's linear rows).
+
+    Each vertex force, rotated into its sole's parent joint frame, acts at the vertex's (constant)
+    position in that frame: f_ext of that joint is (Σ f, Σ p × f) there."""
     model = robot.model
     data = model.createData()
-    frame_ids = [robot.frame_id(f) for f in motion.contact_frames]
-    parents = [model.frames[f].parentJoint for f in frame_ids]
+    parents, local_vertices = _vertices_on_parents(motion, robot)
+    fext = pin.StdVec_Force()
+    for _ in range(model.njoints):
+        fext.append(pin.Force.Zero())
     out = np.empty(len(motion.t))
     for k in range(len(motion.t)):
         q = motion.q[k]
-        pin.framesForwardKinematics(model, data, q)
-        fext = pin.StdVec_Force()
-        for _ in range(model.njoints):
-            fext.append(pin.Force.Zero())
-        for j, (fid, parent) in enumerate(zip(frame_ids, parents)):
-            if not motion.contact_active[k, j]:
-                continue
-            M = data.oMf[fid]
-            points = motion.contact_vertices[j] @ M.rotation.T + M.translation
-            f = motion.f_vertices[k, j]
-            world = pin.Force(f.sum(axis=0), np.cross(points, f).sum(axis=0))  # about the world origin
-            fext[parent] = fext[parent] + data.oMi[parent].actInv(world)
+        pin.forwardKinematics(model, data, q)
+        for parent in parents:
+            fext[parent] = pin.Force.Zero()
+        for j, parent in enumerate(parents):
+            if motion.contact_active[k, j]:
+                f = motion.f_vertices[k, j] @ data.oMi[parent].rotation   # world -> joint frame
+                p = local_vertices[j]
+                moment = (p[:, [1, 2, 0]] * f[:, [2, 0, 1]] - p[:, [2, 0, 1]] * f[:, [1, 2, 0]]).sum(axis=0)
+                fext[parent] = fext[parent] + pin.Force(f.sum(axis=0), moment)
         tau = pin.rnea(model, data, q, motion.v[k], motion.a[k], fext)
-        out[k] = np.abs(tau - np.r_[np.zeros(6), motion.tau[k]]).max()
+        out[k] = max(np.abs(tau[:6]).max(), np.abs(tau[6:] - motion.tau[k]).max())
     return out
 
 
@@ -45,14 +47,23 @@ def vertex_positions(motion, robot: RobotModel) -> np.ndarray:
     """(T, C, np, 3) world positions of the contact vertices."""
     model = robot.model
     data = model.createData()
-    frame_ids = [robot.frame_id(f) for f in motion.contact_frames]
+    parents, local_vertices = _vertices_on_parents(motion, robot)
     out = np.empty(motion.f_vertices.shape)
     for k in range(len(motion.t)):
-        pin.framesForwardKinematics(model, data, motion.q[k])
-        for j, fid in enumerate(frame_ids):
-            M = data.oMf[fid]
-            out[k, j] = motion.contact_vertices[j] @ M.rotation.T + M.translation
+        pin.forwardKinematics(model, data, motion.q[k])
+        for j, parent in enumerate(parents):
+            M = data.oMi[parent]
+            out[k, j] = local_vertices[j] @ M.rotation.T + M.translation
     return out
+
+
+def _vertices_on_parents(motion, robot: RobotModel) -> tuple[list[int], list[np.ndarray]]:
+    """Per contact, its sole's parent joint and the vertices in that joint's frame (constant: only joint
+    placements need computing per step, not every frame's)."""
+    frames = [robot.model.frames[robot.frame_id(f)] for f in motion.contact_frames]
+    return ([frame.parentJoint for frame in frames],
+            [vertices @ frame.placement.rotation.T + frame.placement.translation
+             for vertices, frame in zip(motion.contact_vertices, frames)])
 
 
 def support_margin(point_xy: np.ndarray, vertices_xy: np.ndarray) -> float:
