@@ -23,4 +23,4 @@ def eigen_include() -> str:
 setup(ext_modules=[Pybind11Extension(
     "dynamimic.hqp._cascade", ["src/dynamimic/hqp/native/cascade.cpp"],
     include_dirs=[eigen_include()], cxx_std=17, define_macros=[("NDEBUG", None)],
-    extra_compile_args=["-O3", "-march=native"])])
+    extra_compile_args=["-O3", "-march=native", "-g0"])])

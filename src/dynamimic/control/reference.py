@@ -8,6 +8,7 @@ the reference samples, splined the same way: position in the world and roll-pitc
 from __future__ import annotations
 
 
+import bisect
 from dataclasses import replace
 
 import numpy as np
@@ -139,17 +140,22 @@ def min_jerk_blend(t: float, duration: float, x0, state):
 
 class Spline:
     """A C² cubic spline through samples (scipy's CubicSpline, not-a-knot ends) whose value and first two
-    derivatives come from one interval lookup: the loop asks for all three at every step, and three
-    scipy calls cost more than the rest of a posture task."""
+    derivatives come from one interval lookup and one small product: the loop asks for all three at every
+    step, and three scipy calls cost more than the rest of a posture task (so did the 13 numpy operations
+    of Horner's rule on the 44 joints: 34 µs, against ~5 µs for the product)."""
 
     def __init__(self, t: np.ndarray, values: np.ndarray):
         spline = CubicSpline(t, values, axis=0)
-        self.breaks = spline.x
-        self.coef = spline.c  # (4, segments, dims): c0 (t − t_k)³ + c1 (t − t_k)² + c2 (t − t_k) + c3
+        self.breaks = spline.x.tolist()   # for bisect: np.searchsorted costs ~4 µs a call
+        # (segments, 4, dims): c0 (t − t_k)³ + c1 (t − t_k)² + c2 (t − t_k) + c3, a segment's block contiguous
+        self.coef = np.ascontiguousarray(np.moveaxis(spline.c, 1, 0))
+        self._powers = np.zeros((3, 4))   # filled per call: the rows of (x, ẋ, ẍ) in the powers of h
+        self._powers[0, 3] = self._powers[1, 2] = 1.0
+        self._powers[2, 1] = 2.0
 
     def _segment(self, t: float):
-        k = min(max(int(np.searchsorted(self.breaks, t, side="right")) - 1, 0), self.coef.shape[1] - 1)
-        return self.coef[:, k], t - self.breaks[k]
+        k = min(max(bisect.bisect_right(self.breaks, t) - 1, 0), len(self.coef) - 1)
+        return self.coef[k], float(t - self.breaks[k])
 
     def value(self, t: float) -> np.ndarray:
         c, h = self._segment(t)
@@ -158,8 +164,12 @@ class Spline:
     def state(self, t: float):
         """(x, ẋ, ẍ) at t."""
         c, h = self._segment(t)
-        return (((c[0] * h + c[1]) * h + c[2]) * h + c[3], (3.0 * c[0] * h + 2.0 * c[1]) * h + c[2],
-                6.0 * c[0] * h + 2.0 * c[1])
+        P = self._powers
+        P[0, 0], P[0, 1], P[0, 2] = h * h * h, h * h, h
+        P[1, 0], P[1, 1] = 3.0 * h * h, 2.0 * h
+        P[2, 0] = 6.0 * h
+        x, xd, xdd = P @ c
+        return x, xd, xdd
 
 
 def standing_reference(robot: RobotModel, duration: float, fs: float = 100.0) -> ReferenceMotion:
