@@ -70,27 +70,26 @@ class Timed {
 // ---------------------------------------------------------------------------------------------------
 // Levels
 
-// The rows lb <= A x <= ub of one level, or those of them that a mask keeps (WorkingSetSolver's screening).
-RowMat kept_rows(const double* a, int m, int n, const bool* keep) {
-    Eigen::Map<const RowMat> A(a, m, n);
-    int count = 0;
-    for (int i = 0; i < m; ++i) count += keep[i];
-    RowMat out(count, n);
-    for (int i = 0, j = 0; i < m; ++i)
-        if (keep[i]) out.row(j++) = A.row(i);
+RowMat select_rows(const Eigen::Ref<const RowMat>& A, const Mask& mask, bool want) {
+    std::vector<int> idx;
+    for (int i = 0; i < static_cast<int>(mask.size()); ++i)
+        if (mask[i] == want) idx.push_back(i);
+    RowMat out(idx.size(), A.cols());
+    for (size_t k = 0; k < idx.size(); ++k) out.row(k) = A.row(idx[k]);
     return out;
 }
 
-Vec kept_entries(const Eigen::Ref<const Vec>& v, const bool* keep) {
-    if (!keep) return v;
+Vec select(const Eigen::Ref<const Vec>& v, const Mask& mask, bool want) {
     std::vector<double> out;
     for (int i = 0; i < v.size(); ++i)
-        if (keep[i]) out.push_back(v[i]);
+        if (mask[i] == want) out.push_back(v[i]);
     return Eigen::Map<Vec>(out.data(), out.size());
 }
 
+// The rows lb <= A x <= ub of one level, or those of them that a mask keeps (WorkingSetSolver's screening).
 struct Level {
-    RowMat storage;   // the kept rows, where a mask leaves some out
+    Mask kept;        // the mask of the rows solved with (empty: all)
+    RowMat storage;   // those rows, where the mask leaves some out
     Eigen::Map<const RowMat> A;
     Vec lb, ub;
     double damping;
@@ -101,10 +100,11 @@ struct Level {
 
     Level(const double* a, int m, int n, const Eigen::Ref<const Vec>& lb_, const Eigen::Ref<const Vec>& ub_,
           double damping_, bool feasible_, const bool* keep)
-        : storage(keep ? kept_rows(a, m, n, keep) : RowMat()),
+        : kept(keep ? Mask(keep, keep + m) : Mask()),
+          storage(keep ? select_rows(Eigen::Map<const RowMat>(a, m, n), kept, true) : RowMat()),
           A(keep ? storage.data() : a, keep ? storage.rows() : m, n),
-          lb(kept_entries(lb_, keep)), ub(kept_entries(ub_, keep)), damping(damping_), feasible(feasible_),
-          eq(A.rows()) {
+          lb(keep ? select(lb_, kept, true) : Vec(lb_)), ub(keep ? select(ub_, kept, true) : Vec(ub_)),
+          damping(damping_), feasible(feasible_), eq(A.rows()) {
         all_equality = true;
         for (int i = 0; i < rows(); ++i) {
             eq[i] = lb[i] == ub[i];
@@ -126,22 +126,6 @@ struct Level {
         return fixed;
     }
 };
-
-RowMat select_rows(const Eigen::Ref<const RowMat>& A, const Mask& mask, bool want) {
-    std::vector<int> idx;
-    for (int i = 0; i < static_cast<int>(mask.size()); ++i)
-        if (mask[i] == want) idx.push_back(i);
-    RowMat out(idx.size(), A.cols());
-    for (size_t k = 0; k < idx.size(); ++k) out.row(k) = A.row(idx[k]);
-    return out;
-}
-
-Vec select(const Vec& v, const Mask& mask, bool want) {
-    std::vector<double> out;
-    for (int i = 0; i < v.size(); ++i)
-        if (mask[i] == want) out.push_back(v[i]);
-    return Eigen::Map<Vec>(out.data(), out.size());
-}
 
 bool within(const Vec& Ax, const Vec& lo, const Vec& hi) {
     for (int i = 0; i < Ax.size(); ++i) {
@@ -464,9 +448,8 @@ LevelAnswer level_qp(Subspace& space, const Level& level, const Mat& C, const Op
     }
     if (!opt.fallback) return {std::nullopt, exitflag};
     H.diagonal().head(r).setZero();
-    auto yi = interior_point(opt, H, Aqp, lo, hi);
-    if (!yi) return {std::nullopt, exitflag};
-    return {Vec(yi->head(r)), FALLBACK};
+    if (auto yi = interior_point(opt, H, Aqp, lo, hi)) return {Vec(yi->head(r)), FALLBACK};
+    return {std::nullopt, exitflag};
 }
 
 // min ½‖z‖² s.t. the level's rows and the held ones as constraints (a level known feasible).
