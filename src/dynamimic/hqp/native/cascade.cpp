@@ -70,11 +70,13 @@ class Timed {
 // ---------------------------------------------------------------------------------------------------
 // Levels
 
-RowMat select_rows(const Eigen::Ref<const RowMat>& A, const Mask& mask, bool want) {
+// The rows of A where mask is `want`.
+template <typename Derived>
+typename Derived::PlainObject select_rows(const Eigen::MatrixBase<Derived>& A, const Mask& mask, bool want) {
     std::vector<int> idx;
     for (int i = 0; i < static_cast<int>(mask.size()); ++i)
         if (mask[i] == want) idx.push_back(i);
-    RowMat out(idx.size(), A.cols());
+    typename Derived::PlainObject out(idx.size(), A.cols());
     for (size_t k = 0; k < idx.size(); ++k) out.row(k) = A.row(idx[k]);
     return out;
 }
@@ -127,9 +129,10 @@ struct Level {
     }
 };
 
-bool within(const Vec& Ax, const Vec& lo, const Vec& hi) {
+// lo <= Ax <= hi to `tol` (1 + |A x|): daqp has returned "optimal" with rows violated by several units.
+bool within(const Vec& Ax, const Vec& lo, const Vec& hi, double tol_relative = 1e-7) {
     for (int i = 0; i < Ax.size(); ++i) {
-        double tol = 1e-7 * (1.0 + std::abs(Ax[i]));
+        double tol = tol_relative * (1.0 + std::abs(Ax[i]));
         if (!(Ax[i] >= lo[i] - tol && Ax[i] <= hi[i] + tol)) return false;
     }
     return true;
@@ -280,10 +283,7 @@ class Subspace {
             lo = select(lo, live, true);
             hi = select(hi, live, true);
             row_norms_ = select(row_norms_, live, true);
-            Mat kept_rows(Ain.rows(), AinZ.cols());
-            for (int i = 0, j = 0; i < static_cast<int>(live.size()); ++i)
-                if (live[i]) kept_rows.row(j++) = AinZ.row(i);
-            AinZ = std::move(kept_rows);
+            AinZ = select_rows(AinZ, live, true);
         }
         AinZ_ = std::move(AinZ);
     }
@@ -306,6 +306,13 @@ class Subspace {
             row_norms_[k + i] = A.row(i).norm();
         }
         AinZ_.reset();
+    }
+
+    // A level's rows after it is solved: those marked `fixed` keep their value (through the nullspace),
+    // the others are held as inequalities.
+    void hold_and_fix(const Level& level, const Mask& fixed) {
+        hold_inequalities(select_rows(level.A, fixed, false), select(level.lb, fixed, false), select(level.ub, fixed, false));
+        fix_rows(select_rows(level.A, fixed, true));
     }
 
     // Widen the held rows to contain x0 after a QP moved it (the QP holds them only to its tolerance).
@@ -457,7 +464,7 @@ std::optional<Vec> constrained_point(Subspace& space, const Level& level) {
     Mat C = space.on_free(level.A);
     Vec Ax0 = level.A * space.x0;
     const int m = level.rows();
-    Subspace::Held held = space.has_held() ? space.held_rows() : Subspace::Held{RowMat(0, C.cols()), Vec(0), Vec(0)};
+    auto held = space.held_rows();
     const int rows = m + static_cast<int>(held.A.rows());
     RowMat A(rows, C.cols());
     A.topRows(m) = C;
@@ -471,12 +478,7 @@ std::optional<Vec> constrained_point(Subspace& space, const Level& level) {
     const int r = space.free();
     Mat I = Mat::Identity(r, r);
     Vec f = Vec::Zero(r), z;
-    if (daqp_solve(I, f, A, hi, lo, sense, 1e-10, z) < 1) return std::nullopt;
-    Vec Ax = A * z;
-    for (int i = 0; i < rows; ++i) {
-        double tol = FEASIBILITY_TOL * (1.0 + std::abs(Ax[i]));
-        if (!(Ax[i] >= lo[i] - tol && Ax[i] <= hi[i] + tol)) return std::nullopt;
-    }
+    if (daqp_solve(I, f, A, hi, lo, sense, 1e-10, z) < 1 || !within(A * z, lo, hi, FEASIBILITY_TOL)) return std::nullopt;
     return z;
 }
 
@@ -551,8 +553,8 @@ struct Result {
 
 Result solve(const std::vector<Level>& levels, int n, const Options& opt) {
     Subspace space(n);
-    Counters count;
     Result result;
+    Counters& count = result.count;
     int merged_until = -1;
     bool try_merge = true;
     for (int k = 0; k < static_cast<int>(levels.size()); ++k) {
@@ -586,9 +588,7 @@ Result solve(const std::vector<Level>& levels, int n, const Options& opt) {
         } else {
             Vec w = level.violation(space.x0);
             if ((w.array() <= FEASIBILITY_TOL).all()) {
-                space.hold_inequalities(select_rows(level.A, level.eq, false), select(level.lb, level.eq, false),
-                                        select(level.ub, level.eq, false));
-                space.fix_rows(select_rows(level.A, level.eq, true));
+                space.hold_and_fix(level, level.eq);
                 continue;
             }
             C = space.on_free(level.A);
@@ -614,9 +614,7 @@ Result solve(const std::vector<Level>& levels, int n, const Options& opt) {
                 result.failed_level = k;
                 result.failed_exitflag = exitflag;
             }
-            space.hold_inequalities(select_rows(level.A, level.eq, false), select(level.lb, level.eq, false),
-                                    select(level.ub, level.eq, false));
-            space.fix_rows(select_rows(level.A, level.eq, true));
+            space.hold_and_fix(level, level.eq);
             continue;
         }
         space.x0 = space.point(*z);
@@ -625,15 +623,11 @@ Result solve(const std::vector<Level>& levels, int n, const Options& opt) {
             space.restrict(*nullspace);
             continue;
         }
-        Mask fixed = level.rows_to_fix(space.x0);
-        space.hold_inequalities(select_rows(level.A, fixed, false), select(level.lb, fixed, false),
-                                select(level.ub, fixed, false));
-        space.fix_rows(select_rows(level.A, fixed, true));
+        space.hold_and_fix(level, level.rows_to_fix(space.x0));
     }
     auto [x, least] = least_norm(space);
     result.x = x;
     result.least_norm = least;
-    result.count = count;
     return result;
 }
 
