@@ -86,23 +86,20 @@ def random_hierarchy(rng):
 
 def test_fast_path_agrees_with_reference_on_random_mixed_hierarchies():
     rng = np.random.default_rng(2026)
-    compared = failures = 0
+    compared = repaired = 0
     for _ in range(150):
         levels, n = random_hierarchy(rng)
         fast, ref = solve(levels, n), solve_reference(levels, n)
-        if not fast.ok:
-            # Known limitation: on rare, very degenerate random hierarchies (rank-deficient levels
-            # with redundant rows, more rows than variables) both QP solvers can give up on a late
-            # level; the status says so instead of returning a wrong x.
-            assert fast.status == "solver_failure" and fast.failed_level is not None
-            failures += 1
-            continue
+        # Rank-deficient levels with redundant rows make degenerate vertices, where daqp breaks rows or
+        # gives up; the repair (15 level QPs here) leaves no failure.
+        assert fast.ok, fast.message
+        repaired += fast.info["repaired"]
         if not ref.ok:  # ProxQP gives up on a few very degenerate cases
             continue
         compared += 1
         scale = 1.0 + ref.slack_norms.max(initial=0.0)
         np.testing.assert_allclose(fast.slack_norms, ref.slack_norms, atol=MIXED_REL_TOL * scale)
-    assert failures <= 2 and compared >= 135
+    assert compared >= 135 and repaired >= 1
 
 
 def test_lower_level_never_worsens_upper_and_no_feasible_improvement():
@@ -332,3 +329,56 @@ def test_a_level_known_feasible_is_met_exactly_where_the_slack_qp_is_biased():
     clash = Level(np.vstack([np.eye(n)[:1], -np.eye(n)[:1]]), [1.0, 1.0], [np.inf, np.inf], "clash", feasible=True)
     sol = solve([clash, below], n)
     assert sol.ok and np.linalg.norm(sol.slacks[0]) == pytest.approx(np.sqrt(2.0), rel=1e-6)
+
+
+@pytest.mark.parametrize("fault", ["broken answer", "infeasible"])
+def test_where_daqp_breaks_rows_or_calls_a_feasible_level_infeasible_the_repair_gives_its_answer(monkeypatch, fault):
+    """daqp's two failures at degenerate vertices (05_02's single-support posture level), made on every level
+    QP: an answer that breaks held rows, and "infeasible" where z = 0 is feasible. The primal active-set
+    repair, started from daqp's multipliers or from z = 0, gives the answer daqp gives without the fault."""
+    from dynamimic.hqp import cascade
+
+    rng = np.random.default_rng(5)
+    hierarchies = [random_hierarchy(rng) for _ in range(40)]
+    clean = [solve(levels, n) for levels, n in hierarchies]
+    monkeypatch.setattr(cascade, "SIMULATED_DAQP_FAULT", fault)
+    repaired = 0
+    for (levels, n), expected in zip(hierarchies, clean):
+        if not expected.ok:
+            continue
+        sol = solve(levels, n)
+        assert sol.ok
+        repaired += sol.info["repaired"]
+        scale = 1.0 + expected.slack_norms.max(initial=0.0)
+        np.testing.assert_allclose(sol.slack_norms, expected.slack_norms, atol=1e-9 * scale)
+    assert repaired >= 100   # the repair, not PIQP, answered (120 level QPs here)
+
+
+@pytest.mark.parametrize("fault", ["broken answer", "infeasible"])
+@pytest.mark.parametrize("least_distance", [False, True])
+def test_the_repair_finds_the_optimum_at_a_vertex_where_more_rows_are_active_than_variables_are_free(
+        monkeypatch, fault, least_distance):
+    """Held rows a_i·x >= 1, 12 of rank 4 on the 4 free variables, all active at the optimum p of a level
+    min ‖x‖² below them (p = Σ κ_i a_i with κ_i > 0: the KKT conditions, so p is the answer); daqp made to
+    fail on every level QP. The repair reaches p from daqp's multipliers or from z = 0, in both forms of the
+    level's QP, and keeps every held row."""
+    from dynamimic.hqp import cascade
+
+    rng = np.random.default_rng(8)
+    n = 6
+    p = np.array([1.0, -0.5, 0.8, 0.3, 0.0, 0.0])
+    basis = np.linalg.qr(rng.standard_normal((4, 4)))[0]
+    directions = np.vstack([basis, -basis, basis[:2] + basis[2:], -(basis[:2] + basis[2:])])   # they sum to 0
+    across = directions - np.outer(directions @ p[:4], p[:4]) / (p @ p)   # orthogonal to p
+    rows = np.zeros((12, n))
+    rows[:, :4] = p[:4] / (p @ p) + 0.1 * across   # a_i·p = 1; p = |p|²/12 Σ a_i
+    assert np.allclose(rows @ p, 1.0) and np.linalg.matrix_rank(rows) == 4
+    levels = [Level.equality(np.eye(n)[4:], np.zeros(2), "top"),
+              Level(rows, np.ones(12), np.full(12, np.inf), "held"),
+              Level.equality(np.eye(n), np.zeros(n), "least norm", damping=1e-3)]
+    monkeypatch.setattr(cascade, "LDP_MIN_ROWS", 1 if least_distance else 100)
+    monkeypatch.setattr(cascade, "SIMULATED_DAQP_FAULT", fault)
+    sol = solve(levels, n)
+    assert sol.ok and sol.info["repaired"] == 2 and sol.info["least_distance"] == int(least_distance)
+    assert (rows @ sol.x >= 1.0 - 1e-7).all()
+    np.testing.assert_allclose(sol.x, p, atol=1e-7)

@@ -20,11 +20,17 @@ in the rare case where every solver failed that step and x is the last level's o
 Where both QP solvers fail on a level, it is held where the levels above left it and the cascade goes
 on (status "solver_failure", failed_level: the first such level).
 
-Exactness: the QP stages carry a proximal term ε‖z‖² (slacks have unit weight) with ε = 1e-8, raised
-to 1e-6 then 1e-4, then retried with daqp's primal tolerance at 1e-6, and finally handed to PIQP's
-interior point method, only when daqp fails on a degenerate level. Slack norms agree with the exact
-cascade to about 1e-7 of the problem's scale (the tests hold 1e-4 relative, for the raised-ε cases).
-Rank decisions keep the pivoted R's diagonal above 1e-9 · max(1, |R_00|).
+Degenerate vertices: where more rows are active than variables are free, and those rows are nearly
+dependent (05_02's single-support posture level under force, joint-limit and torque-limit rows), daqp
+returns "optimal" answers that break held rows or calls a QP infeasible that z = 0 satisfies. Such a QP
+is finished by a primal active-set method whose working set stays independent (a pivoted QR), started
+from daqp's multipliers or from z = 0 (Solution.info["repaired"] counts them).
+
+Exactness: the QP stages carry a proximal term ε‖z‖² (slacks have unit weight) with ε = 1e-8; where
+daqp and the repair both fail, ε is raised to 1e-6 then 1e-4, daqp's primal tolerance to 1e-6, and the
+QP finally handed to PIQP's interior point method. Slack norms agree with the exact cascade to about
+1e-7 of the problem's scale (the tests hold 1e-4 relative, for the raised-ε cases). Rank decisions keep
+the pivoted R's diagonal above 1e-9 · max(1, |R_00|).
 """
 
 from __future__ import annotations
@@ -43,6 +49,10 @@ _BIG = 1e30
 LDP_MIN_ROWS = 12
 # Tests only: the indices of levels whose QPs are made to fail, as if daqp and PIQP both had.
 SIMULATED_FAILURES: tuple[int, ...] = ()
+# Tests only: what daqp is made to do on every level's QP, as it does at a degenerate vertex: None, "broken
+# answer" (rows broken, its multipliers kept) or "infeasible" (on a problem z = 0 satisfies).
+SIMULATED_DAQP_FAULT: str | None = None
+_DAQP_FAULTS = {None: 0, "broken answer": 1, "infeasible": 2}
 # PIQP on the 106 fallback QPs captured on 05_02 and 05_12 (the ProxQP fallback's inputs): with its
 # defaults (eps_abs 1e-9 here) it solved 52; infeasibility tolerances of 1e-12 instead of 1e-8 stop it
 # calling these feasible QPs (z = 0 meets every held row) infeasible, and without the duality-gap test
@@ -55,7 +65,7 @@ _PIQP_SETTINGS = {"eps_abs": 1e-8, "eps_rel": 0.0, "eps_primal_inf": 1e-12, "eps
 def solve(levels: list[Level], n: int | None = None) -> Solution:
     """The cascade (module docstring)."""
     n = check_levels(levels, n)
-    out = _cascade.solve(*_arguments(levels), n, True, _interior_point, LDP_MIN_ROWS, list(SIMULATED_FAILURES))
+    out = _cascade.solve(*_arguments(levels), n, True, _interior_point, *_test_seams())
     return _solution(out)
 
 
@@ -65,8 +75,7 @@ def solve_screened(levels: list[Level], n: int, keeps: list[np.ndarray | None],
     level None (not screened) or the rows to solve with first. Returns the full hierarchy's answer and,
     per screened level, the rows active at it (empty after a failure)."""
     n = check_levels(levels, n)
-    out = _cascade.screened_solve(*_arguments(levels), keeps, n, max_rounds, _interior_point, LDP_MIN_ROWS,
-                                  list(SIMULATED_FAILURES))
+    out = _cascade.screened_solve(*_arguments(levels), keeps, n, max_rounds, _interior_point, *_test_seams())
     solution = _solution(out)
     solution.info["screening_rounds"] = out["rounds"]
     return solution, out["active"]
@@ -77,8 +86,12 @@ def _arguments(levels: list[Level]) -> tuple[list, ...]:
             [lvl.damping for lvl in levels], [lvl.feasible for lvl in levels])
 
 
+def _test_seams() -> tuple:
+    return LDP_MIN_ROWS, list(SIMULATED_FAILURES), _DAQP_FAULTS[SIMULATED_DAQP_FAULT]
+
+
 def _solution(out: dict) -> Solution:
-    info = {key: out[key] for key in ("qp_solves", "fallbacks", "least_distance", "least_norm")}
+    info = {key: out[key] for key in ("qp_solves", "fallbacks", "least_distance", "repaired", "least_norm")}
     failed = out["failed_level"]
     status, message = "optimal", ""
     if failed is not None:

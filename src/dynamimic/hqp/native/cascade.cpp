@@ -42,9 +42,10 @@ constexpr double RANK_TOL = 1e-9;     // the pivoted R's diagonal above this · 
 constexpr double EPS_Z = 1e-8;        // the QPs' proximal term ε‖z‖² (slacks have unit weight)
 constexpr double EPS_LADDER[] = {EPS_Z, 1e-6, 1e-4};   // retried on a solver failure
 // (ε, daqp's primal tolerance) for the slack QP of a level: the ε ladder, then a looser tolerance inside
-// daqp (the answer is still checked to 1e-7 by `within`). At a degenerate vertex (05_02's single-support
-// posture level: 12 force bounds active on 10 free variables, of rank 9) daqp reports the QP infeasible
-// whatever ε; the looser tolerance solved 22 of 40 such captured QPs, where the rest fall to PIQP.
+// daqp (the answer is still checked to 1e-7 by `within`). Where the first rung fails, its QP is repaired
+// (repaired_level_qp) before the later rungs are tried: at a degenerate vertex (05_02's single-support
+// posture level: 12 force bounds active on 10 free variables, of rank 9) daqp calls the QP infeasible
+// whatever ε (the looser tolerance solved 22 of 40 such captured QPs, before the repair existed).
 constexpr double QP_LADDER[][2] = {{EPS_Z, 1e-10}, {1e-6, 1e-10}, {1e-4, 1e-10}, {EPS_Z, 1e-6}};
 constexpr double BIG = 1e30;          // daqp's infinity
 constexpr int FALLBACK = 100;         // exit code marking a level solved by a fallback (w eliminated, or PIQP)
@@ -142,12 +143,15 @@ bool within(const Vec& Ax, const Vec& lo, const Vec& hi, double tol_relative = 1
 // daqp
 
 // min ½ yᵀH y + fᵀy s.t. blower <= [y_0..y_{ms−1}; A y] <= bupper; sense is daqp's (it writes it).
+// lam, where given, gets the multipliers (non-zero on the rows daqp's answer holds at a bound).
 int daqp_solve(Mat& H, Vec& f, RowMat& A, Vec& bupper, Vec& blower, std::vector<int>& sense, double primal_tol,
-               Vec& y, int ms = 0) {
+               Vec& y, int ms = 0, Vec* lam_out = nullptr) {
     Timed timed(timing.daqp);
     const int n = static_cast<int>(H.rows()), m = static_cast<int>(bupper.size());
     y.resize(n);
-    std::vector<double> lam(std::max(m, 1));
+    Vec own;
+    Vec& lam = lam_out ? *lam_out : own;
+    lam.resize(std::max(m, 1));
     DAQPProblem qp{n, m, ms, H.data(), f.data(), A.rows() ? A.data() : nullptr,
                    m ? bupper.data() : nullptr, m ? blower.data() : nullptr, m ? sense.data() : nullptr,
                    nullptr, 0, 0};
@@ -157,6 +161,140 @@ int daqp_solve(Mat& H, Vec& f, RowMat& A, Vec& bupper, Vec& blower, std::vector<
     DAQPResult res{y.data(), lam.data(), 0, 0, 0, 0, 0, 0, 0};
     daqp_quadprog(&res, &qp, &settings);
     return res.exitflag;
+}
+
+// ---------------------------------------------------------------------------------------------------
+// Degenerate vertices: daqp's answer repaired
+//
+// At a vertex where more rows are active than there are free variables, and the active rows are nearly
+// dependent (05_02's single-support posture level: force, joint-limit and torque-limit rows, multipliers
+// of 1e9), daqp's LDL of its working set loses the digits: it returns "optimal" answers that break held
+// rows by 1e-7 to 1e-2, or calls a problem infeasible that z = 0 satisfies. A primal active-set method
+// that keeps its working set's rows independent (a pivoted QR, so the dependent rows of the vertex never
+// enter) finishes the job, started from daqp's working set or from a feasible point.
+
+struct Bound {
+    int row;
+    bool upper;
+};
+
+constexpr double DEPENDENT_TOL = 1e-10;   // a row within this (relative) of the span of the working set's
+
+// The working set W's rows M_W (independent) and the least-norm u with M_W u = b_W, u = M_Wᵀ ν.
+class WorkingSet {
+  public:
+    WorkingSet(const RowMat& M, const Vec& lo, const Vec& hi, const std::vector<Bound>& W) : W_(W) {
+        const int k = static_cast<int>(W.size());
+        Mat MWt(M.cols(), k);
+        Vec b(k);
+        for (int j = 0; j < k; ++j) {
+            MWt.col(j) = M.row(W[j].row).transpose();
+            b[j] = W[j].upper ? hi[W[j].row] : lo[W[j].row];
+        }
+        qr_.compute(MWt);
+        Vec y = qr_.matrixQR().topLeftCorner(k, k).template triangularView<Eigen::Upper>().transpose().solve(b);
+        Vec padded = Vec::Zero(M.cols());
+        padded.head(k) = y;
+        u = qr_.householderQ() * padded;
+        nu = qr_.matrixQR().topLeftCorner(k, k).template triangularView<Eigen::Upper>().solve(y);
+    }
+    // m within DEPENDENT_TOL (relative) of the span of W's rows
+    bool dependent(const Eigen::Ref<const Eigen::RowVectorXd>& m) const {
+        const int k = static_cast<int>(W_.size());
+        if (k == 0) return false;
+        Vec c = qr_.householderQ().transpose() * m.transpose();
+        return c.tail(c.size() - k).norm() <= DEPENDENT_TOL * m.norm();
+    }
+    Vec u, nu;
+
+  private:
+    std::vector<Bound> W_;
+    Eigen::HouseholderQR<Mat> qr_;
+};
+
+// An independent subset of W's rows (those the pivoted QR of M_Wᵀ ranks first).
+std::vector<Bound> independent(const RowMat& M, const std::vector<Bound>& W) {
+    if (W.empty()) return W;
+    Mat MWt(M.cols(), W.size());
+    for (size_t j = 0; j < W.size(); ++j) MWt.col(j) = M.row(W[j].row).transpose();
+    Eigen::ColPivHouseholderQR<Mat> qr(MWt);
+    qr.setThreshold(DEPENDENT_TOL);
+    std::vector<Bound> kept;
+    for (int j = 0; j < qr.rank(); ++j) kept.push_back(W[qr.colsPermutation().indices()[j]]);
+    return kept;
+}
+
+// min ½‖u‖² s.t. lo <= M u <= hi from a point u that meets every row and a working set W of rows at their
+// bound there; nullopt after an iteration limit.
+std::optional<Vec> primal_active_set(const RowMat& M, const Vec& lo, const Vec& hi, Vec u, std::vector<Bound> W) {
+    const int m = static_cast<int>(M.rows());
+    W = independent(M, W);
+    std::vector<char> working(m, 0);
+    for (const Bound& b : W) working[b.row] = 1;
+    for (int iteration = 0; iteration < 4 * (m + static_cast<int>(M.cols())); ++iteration) {
+        WorkingSet s(M, lo, hi, W);
+        Vec d = s.u - u;
+        if (d.norm() <= 1e-12 * (1.0 + u.norm())) {
+            // Optimal on W; optimal where every inequality's multiplier has its sign (ν >= 0 at a lower
+            // bound, <= 0 at an upper one), else the most wrong row leaves W.
+            const double floor = 1e-12 * std::max(1.0, s.nu.size() ? s.nu.cwiseAbs().maxCoeff() : 0.0);
+            int leave = -1;
+            double worst = floor;
+            for (int j = 0; j < static_cast<int>(W.size()); ++j) {
+                if (lo[W[j].row] == hi[W[j].row]) continue;
+                const double wrong = W[j].upper ? s.nu[j] : -s.nu[j];
+                if (wrong > worst) {
+                    worst = wrong;
+                    leave = j;
+                }
+            }
+            if (leave < 0) return s.u;
+            working[W[leave].row] = 0;
+            W.erase(W.begin() + leave);
+            continue;
+        }
+        // Step toward the working-set solution until a row outside W reaches its bound; a row dependent
+        // on W's cannot (M_i d = 0 but for round-off) and would make W's multipliers ambiguous.
+        Vec Mu = M * u, Md = M * d;
+        double step = 1.0;
+        int blocking = -1;
+        bool upper = false;
+        for (int i = 0; i < m; ++i) {
+            if (working[i] || Md[i] == 0.0) continue;
+            const bool up = Md[i] > 0.0;
+            const double room = std::max(0.0, ((up ? hi[i] : lo[i]) - Mu[i]) / Md[i]);
+            if (room < step && !s.dependent(M.row(i))) {
+                step = room;
+                blocking = i;
+                upper = up;
+            }
+        }
+        u += step * d;
+        if (blocking >= 0) {
+            working[blocking] = 1;
+            W.push_back({blocking, upper});
+        }
+    }
+    return std::nullopt;
+}
+
+// min ½‖u‖² s.t. lo <= M u <= hi where daqp failed: from the rows its multipliers mark active (lam, where
+// daqp returned an answer) when their solution meets every row, else from `feasible`.
+std::optional<Vec> repaired_least_distance(const RowMat& M, const Vec& lo, const Vec& hi, const Vec* lam,
+                                           const Vec& feasible) {
+    std::vector<Bound> equalities;
+    for (int i = 0; i < M.rows(); ++i)
+        if (lo[i] == hi[i]) equalities.push_back({i, false});
+    if (lam) {
+        std::vector<Bound> W = equalities;
+        for (int i = 0; i < M.rows(); ++i)
+            if ((*lam)[i] != 0.0 && lo[i] != hi[i]) W.push_back({i, (*lam)[i] > 0.0});
+        W = independent(M, W);
+        Vec u = WorkingSet(M, lo, hi, W).u;
+        if (within(M * u, lo, hi, FEASIBILITY_TOL))
+            if (auto answer = primal_active_set(M, lo, hi, u, W)) return answer;
+    }
+    return primal_active_set(M, lo, hi, feasible, equalities);
 }
 
 std::vector<int> equality_sense(const Vec& lo, const Vec& hi) {
@@ -360,20 +498,33 @@ class Subspace {
 // ---------------------------------------------------------------------------------------------------
 // The QPs of one level
 
+enum class DaqpFault { none = 0, broken_answer = 1, infeasible = 2 };
+
 struct Options {
     bool fallback;
     py::object interior_point;   // PIQP, cascade._interior_point(H, A, lo, hi) -> y or None
     int ldp_min_rows;
     std::vector<int> failing_levels;   // tests: levels whose QPs are made to fail
+    DaqpFault daqp_fault;              // tests: what daqp's level QPs are made to do
 };
 
+// daqp on a level's QP. Tests (cascade.SIMULATED_DAQP_FAULT) make it fail as it does at degenerate vertices:
+// an answer that breaks rows (NaN here, its multipliers kept) or "infeasible".
+int level_daqp(const Options& opt, Mat& H, Vec& f, RowMat& A, Vec& hi, Vec& lo, std::vector<int>& sense,
+               double tol, Vec& y, Vec* lam) {
+    int flag = daqp_solve(H, f, A, hi, lo, sense, tol, y, 0, lam);
+    if (opt.daqp_fault == DaqpFault::broken_answer) y.setConstant(std::nan(""));
+    return opt.daqp_fault == DaqpFault::infeasible ? -1 : flag;
+}
+
 struct Counters {
-    int qp_solves = 0, fallbacks = 0, least_distance = 0;
+    int qp_solves = 0, fallbacks = 0, least_distance = 0, repaired = 0;
 };
 
 // min ½‖C z − d‖² + ½μ‖z‖² over the held rows (μ > 0) as a least-distance problem: with CᵀC + μI = RᵀR
 // and z* the unconstrained minimiser, u = R (z − z*) gives daqp H = I and the held rows only.
-std::optional<Vec> eliminated_qp(Subspace& space, const Mat& C, const Vec& d, double mu) {
+std::optional<Vec> eliminated_qp(Subspace& space, const Mat& C, const Vec& d, double mu, const Options& opt,
+                                 Counters& count) {
     auto held = space.held_rows();
     const int r = space.free();
     Eigen::LLT<Mat> llt;
@@ -392,19 +543,26 @@ std::optional<Vec> eliminated_qp(Subspace& space, const Mat& C, const Vec& d, do
     std::vector<int> sense = equality_sense(held.lo, held.hi);
     Vec hi = (held.hi - shift).cwiseMin(BIG), lo = (held.lo - shift).cwiseMax(-BIG);
     Mat I = Mat::Identity(r, r);
-    Vec f = Vec::Zero(r), u;
-    if (daqp_solve(I, f, M, hi, lo, sense, 1e-10, u) < 1) return std::nullopt;
+    Vec f = Vec::Zero(r), u, lam;
+    const bool answered = level_daqp(opt, I, f, M, hi, lo, sense, 1e-10, u, &lam) >= 1;
     Vec z = z_star + llt.matrixU().solve(u);
+    if (answered && within(held.A * z, held.lo, held.hi)) return z;
+    // z = 0 meets every held row: u = −R z*
+    auto repaired = repaired_least_distance(M, lo, hi, answered ? &lam : nullptr, -(llt.matrixU() * z_star));
+    if (!repaired) return std::nullopt;
+    z = z_star + llt.matrixU().solve(*repaired);
     if (!within(held.A * z, held.lo, held.hi)) return std::nullopt;
+    ++count.repaired;
     return z;
 }
 
 // An equality level's QP with w eliminated, ε ≤ 1e-4 · ‖C‖² (only where the (z, w) QP failed).
-std::optional<Vec> equality_level_qp(Subspace& space, const Mat& C, const Vec& d) {
+std::optional<Vec> equality_level_qp(Subspace& space, const Mat& C, const Vec& d, const Options& opt,
+                                     Counters& count) {
     if (!space.has_held()) return std::nullopt;
     const double scale = std::max(1.0, (C.transpose() * C).cwiseAbs().maxCoeff());
     for (double eps : EPS_LADDER)
-        if (auto z = eliminated_qp(space, C, d, eps * scale)) return z;
+        if (auto z = eliminated_qp(space, C, d, eps * scale, opt, count)) return z;
     return std::nullopt;
 }
 
@@ -412,6 +570,23 @@ std::optional<Vec> interior_point(const Options& opt, const Mat& H, const RowMat
     py::object y = opt.interior_point(H, A, lo, hi);
     if (y.is_none()) return std::nullopt;
     return y.cast<Vec>();
+}
+
+// The (z, w) QP of level_qp, min ½ ε‖z‖² + ½‖w‖² s.t. lo <= A (z, w) <= hi, repaired at its first
+// rung (repaired_least_distance, on u = (√ε z, w)); its feasible point is z = 0 with w the level's
+// violation there.
+std::optional<Vec> repaired_level_qp(const RowMat& A, const Vec& lo, const Vec& hi, int r, double eps, const Vec* lam) {
+    const int m = static_cast<int>(A.cols()) - r;
+    Vec scale = Vec::Ones(A.cols());
+    scale.head(r).setConstant(1.0 / std::sqrt(eps));
+    RowMat M = A * scale.asDiagonal();
+    Vec feasible = Vec::Zero(A.cols());
+    feasible.tail(m) = -(lo.head(m).cwiseMax(0.0).cwiseMin(hi.head(m)));   // −w in [lo, hi] at z = 0
+    auto u = repaired_least_distance(M, lo, hi, lam, feasible);
+    if (!u) return std::nullopt;
+    Vec y = u->cwiseProduct(scale);
+    if (!within(A * y, lo, hi)) return std::nullopt;
+    return Vec(y.head(r));
 }
 
 struct LevelAnswer {
@@ -425,7 +600,7 @@ LevelAnswer level_qp(Subspace& space, const Level& level, const Mat& C, const Op
     const int r = space.free(), m = level.rows();
     Vec Ax0 = level.A * space.x0;
     if (level.all_equality && level.damping > 0.0 && m >= opt.ldp_min_rows) {
-        if (auto z = eliminated_qp(space, C, level.lb - Ax0, level.damping * level.damping)) {
+        if (auto z = eliminated_qp(space, C, level.lb - Ax0, level.damping * level.damping, opt, count)) {
             ++count.least_distance;
             return {z, 1};
         }
@@ -443,15 +618,24 @@ LevelAnswer level_qp(Subspace& space, const Level& level, const Mat& C, const Op
     hi.tail(held.A.rows()) = held.hi;
     std::vector<int> sense = equality_sense(lo, hi);   // reused across the ladder, as daqp leaves it
     Mat H = Mat::Identity(cols, cols);
-    Vec f = Vec::Zero(cols), y;
+    Vec f = Vec::Zero(cols), y, lam;
     int exitflag = -1;
-    for (const auto& [eps, tol] : QP_LADDER) {   // daqp can call a degenerate problem infeasible at tiny ε
-        H.diagonal().head(r).setConstant(std::max(eps, level.damping * level.damping));
-        exitflag = daqp_solve(H, f, Aqp, hi, lo, sense, tol, y);
+    bool first = true;
+    for (const auto& [eps, tol] : QP_LADDER) {
+        const double weight = std::max(eps, level.damping * level.damping);
+        H.diagonal().head(r).setConstant(weight);
+        exitflag = level_daqp(opt, H, f, Aqp, hi, lo, sense, tol, y, &lam);
         if (exitflag >= 1 && within(Aqp * y, lo, hi)) return {Vec(y.head(r)), exitflag};
+        if (first) {   // the exact QP (the first rung's) where daqp's answer breaks rows or it gave none
+            if (auto z = repaired_level_qp(Aqp, lo, hi, r, weight, exitflag >= 1 ? &lam : nullptr)) {
+                ++count.repaired;
+                return {z, FALLBACK};
+            }
+            first = false;
+        }
     }
     if (level.all_equality) {   // w eliminated: the form daqp solved where the (z, w) one failed
-        if (auto z = equality_level_qp(space, C, level.lb - Ax0)) return {z, FALLBACK};
+        if (auto z = equality_level_qp(space, C, level.lb - Ax0, opt, count)) return {z, FALLBACK};
     }
     if (!opt.fallback) return {std::nullopt, exitflag};
     H.diagonal().head(r).setZero();
@@ -690,6 +874,7 @@ struct Hierarchy {
         out["qp_solves"] = result.count.qp_solves;
         out["fallbacks"] = result.count.fallbacks;
         out["least_distance"] = result.count.least_distance;
+        out["repaired"] = result.count.repaired;
         out["least_norm"] = result.least_norm;
         return out;
     }
@@ -697,10 +882,11 @@ struct Hierarchy {
 
 py::dict solve_py(const std::vector<Array>& As, const std::vector<Array>& lbs, const std::vector<Array>& ubs,
                   const std::vector<double>& dampings, const std::vector<bool>& feasibles, int n, bool fallback,
-                  py::object interior_point, int ldp_min_rows, std::vector<int> failing_levels) {
+                  py::object interior_point, int ldp_min_rows, std::vector<int> failing_levels, int daqp_fault) {
     Hierarchy h{As, lbs, ubs, dampings, feasibles, n};
     h.check();
-    Options opt{fallback, std::move(interior_point), ldp_min_rows, std::move(failing_levels)};
+    Options opt{fallback, std::move(interior_point), ldp_min_rows, std::move(failing_levels),
+                static_cast<DaqpFault>(daqp_fault)};
     return h.outputs(solve(h.levels(std::vector<const bool*>(h.size(), nullptr)), n, opt));
 }
 
@@ -712,7 +898,8 @@ py::dict solve_py(const std::vector<Array>& As, const std::vector<Array>& lbs, c
 py::dict screened_solve_py(const std::vector<Array>& As, const std::vector<Array>& lbs, const std::vector<Array>& ubs,
                            const std::vector<double>& dampings, const std::vector<bool>& feasibles,
                            const std::vector<std::optional<BoolArray>>& keeps_in, int n, int max_rounds,
-                           py::object interior_point, int ldp_min_rows, std::vector<int> failing_levels) {
+                           py::object interior_point, int ldp_min_rows, std::vector<int> failing_levels,
+                           int daqp_fault) {
     Hierarchy h{As, lbs, ubs, dampings, feasibles, n};
     h.check();
     if (keeps_in.size() != h.size()) throw std::invalid_argument("one row mask (or None) per level is needed");
@@ -722,7 +909,7 @@ py::dict screened_solve_py(const std::vector<Array>& As, const std::vector<Array
         if (keeps_in[k]->size() != h.rows(k)) throw std::invalid_argument("level " + std::to_string(k) + ": the row mask does not match");
         keeps[k].assign(keeps_in[k]->data(), keeps_in[k]->data() + h.rows(k));
     }
-    Options opt{false, interior_point, ldp_min_rows, failing_levels};
+    Options opt{false, interior_point, ldp_min_rows, failing_levels, static_cast<DaqpFault>(daqp_fault)};
     Result result;
     int rounds = 0;
     std::vector<Vec> values(h.size());
@@ -842,10 +1029,10 @@ PYBIND11_MODULE(_cascade, m) {
     bind_daqp();
     m.def("solve", &solve_py, py::arg("As"), py::arg("lbs"), py::arg("ubs"), py::arg("dampings"),
           py::arg("feasibles"), py::arg("n"), py::arg("fallback"), py::arg("interior_point"),
-          py::arg("ldp_min_rows"), py::arg("failing_levels"));
+          py::arg("ldp_min_rows"), py::arg("failing_levels"), py::arg("daqp_fault"));
     m.def("screened_solve", &screened_solve_py, py::arg("As"), py::arg("lbs"), py::arg("ubs"), py::arg("dampings"),
           py::arg("feasibles"), py::arg("keeps"), py::arg("n"), py::arg("max_rounds"), py::arg("interior_point"),
-          py::arg("ldp_min_rows"), py::arg("failing_levels"));
+          py::arg("ldp_min_rows"), py::arg("failing_levels"), py::arg("daqp_fault"));
     m.def("check_level", &check_level, py::arg("A"), py::arg("lb"), py::arg("ub"));
     m.def("timing", [] { return py::dict(py::arg("daqp") = timing.daqp, py::arg("factorisations") = timing.factorisations); },
           "Seconds spent so far in daqp and in the factorisations (QR, Cholesky, reflectors).");
