@@ -65,7 +65,7 @@ _PIQP_SETTINGS = {"eps_abs": 1e-8, "eps_rel": 0.0, "eps_primal_inf": 1e-12, "eps
 def solve(levels: list[Level], n: int | None = None) -> Solution:
     """The cascade (module docstring)."""
     n = check_levels(levels, n)
-    out = _cascade.solve(*_arguments(levels), n, True, _interior_point, *_test_seams())
+    out = _cascade.solve(*_arguments(levels), n, True, _interior_point, *_settings())
     return _solution(out)
 
 
@@ -75,7 +75,7 @@ def solve_screened(levels: list[Level], n: int, keeps: list[np.ndarray | None],
     level None (not screened) or the rows to solve with first. Returns the full hierarchy's answer and,
     per screened level, the rows active at it (empty after a failure)."""
     n = check_levels(levels, n)
-    out = _cascade.screened_solve(*_arguments(levels), keeps, n, max_rounds, _interior_point, *_test_seams())
+    out = _cascade.screened_solve(*_arguments(levels), keeps, n, max_rounds, _interior_point, *_settings())
     solution = _solution(out)
     solution.info["screening_rounds"] = out["rounds"]
     return solution, out["active"]
@@ -86,7 +86,8 @@ def _arguments(levels: list[Level]) -> tuple[list, ...]:
             [lvl.damping for lvl in levels], [lvl.feasible for lvl in levels])
 
 
-def _test_seams() -> tuple:
+def _settings() -> tuple:
+    """The module's settings as the compiled solve takes them (read at each call: tests change them)."""
     return LDP_MIN_ROWS, list(SIMULATED_FAILURES), _DAQP_FAULTS[SIMULATED_DAQP_FAULT]
 
 
