@@ -183,8 +183,9 @@ constexpr double DEPENDENT_TOL = 1e-10;   // a row within this (relative) of the
 // The working set W's rows M_W (independent) and the least-norm u with M_W u = b_W, u = M_Wᵀ ν.
 class WorkingSet {
   public:
-    WorkingSet(const RowMat& M, const Vec& lo, const Vec& hi, const std::vector<Bound>& W) : W_(W) {
-        const int k = static_cast<int>(W.size());
+    WorkingSet(const RowMat& M, const Vec& lo, const Vec& hi, const std::vector<Bound>& W)
+        : k_(static_cast<int>(W.size())) {
+        const int k = k_;
         Mat MWt(M.cols(), k);
         Vec b(k);
         for (int j = 0; j < k; ++j) {
@@ -200,15 +201,14 @@ class WorkingSet {
     }
     // m within DEPENDENT_TOL (relative) of the span of W's rows
     bool dependent(const Eigen::Ref<const Eigen::RowVectorXd>& m) const {
-        const int k = static_cast<int>(W_.size());
-        if (k == 0) return false;
+        if (k_ == 0) return false;
         Vec c = qr_.householderQ().transpose() * m.transpose();
-        return c.tail(c.size() - k).norm() <= DEPENDENT_TOL * m.norm();
+        return c.tail(c.size() - k_).norm() <= DEPENDENT_TOL * m.norm();
     }
     Vec u, nu;
 
   private:
-    std::vector<Bound> W_;
+    int k_;   // rows in W
     Eigen::HouseholderQR<Mat> qr_;
 };
 
