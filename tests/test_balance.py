@@ -7,7 +7,8 @@ import pinocchio as pin
 from scipy.spatial import ConvexHull
 
 from dynamimic.control import ReferenceTrajectory
-from dynamimic.control.balance import BALANCE_MARGIN, SHIFT_LEAD, SHIFT_PREVIEW, BalanceTask, over_the_soles
+from dynamimic.control.balance import (BALANCE_MARGIN, SHIFT_LEAD, SHIFT_PREVIEW, SWITCH_BLEND, BalanceTask,
+                                        over_the_soles)
 from dynamimic.control.contacts import flat_on_floor
 from dynamimic.control.reference import standing_reference
 from dynamimic.control.stack import ContactSchedule, Window
@@ -77,6 +78,31 @@ def test_balance_target_moves_onto_the_stance_sole_before_the_other_lifts(talos)
     assert np.abs(np.diff(targets, axis=0)).max() < 1e-3
     assert np.allclose(targets[times < lift - SHIFT_PREVIEW], targets[0])
     assert np.allclose(targets[-1], targets[0], atol=1e-6)   # back between them once the switch has blended
+
+
+def test_a_lift_off_called_off_after_the_weight_shift_moves_the_target_back_without_a_jump(talos):
+    reference = ReferenceTrajectory(standing_reference(talos, 3.0), talos)
+    lift, call_off = 1.5, 1.45
+    left, right = (c.frame for c in talos.contacts)
+    schedules = [ContactSchedule(left, [Window(-np.inf, lift), Window(2.2, np.inf)]),
+                 ContactSchedule(right, [Window(-np.inf, np.inf)])]
+    task = BalanceTask("balance", talos, reference, schedules, 100.0)
+    state = state_at(talos, reference.configuration(0.0))
+    task.rows(0.0, state)
+    times = np.arange(0.6, 3.0, 1e-3)
+    targets = []
+    for t in times:
+        if call_off <= t < call_off + 1e-3:   # what the lift-off gate does when the swing left is too short
+            schedules[0].postpone_lift_off(schedules[0].windows[0], t + 0.1, min_swing=1.0)
+            assert schedules[0].windows == [Window(-np.inf, np.inf)]
+        targets.append(task.target(t)[0][:2])
+    targets = np.array(targets)
+    stance = sole_points(talos, state.data, [right])
+    shifted = times[np.searchsorted(times, call_off) - 1]
+    assert depth_inside(targets[times == shifted][0], stance) >= BALANCE_MARGIN - 1e-9   # the weight was on the right
+    # it goes back between the soles (where the reference COM is) over SWITCH_BLEND, with no jump
+    assert np.abs(np.diff(targets, axis=0)).max() < 1e-3
+    assert np.allclose(targets[times >= call_off + SWITCH_BLEND], targets[0], atol=1e-9)
 
 
 def test_swing_target_starts_at_the_foot_and_lands_flat_where_the_reference_steps(talos):

@@ -12,8 +12,9 @@ the weight on the second sole), moved across the segment as the reference COM is
 most. Before a sole lifts, the target moves onto the stance sole, to the nearest point `margin` inside
 it (`_weight_shift`), and the hull of the soles in contact keeps it there while the other is off. Over
 the reference's start blend the x-y target goes from the start's COM to this point; it is always kept
-`margin` inside the hull of the soles in contact. Where the soles in contact change, the target joins
-the rule's point over SWITCH_BLEND s. The task has the x-y rows only: the height is a level of its own
+`margin` inside the hull of the soles in contact. Where the soles in contact change, or a weight shift is
+called off (the stack kept down a sole whose lift-off it postponed), the target joins the rule's point
+over SWITCH_BLEND s. The task has the x-y rows only: the height is a level of its own
 below it (`height_target`), so that a height out of reach does not spoil the balance.
 """
 
@@ -37,7 +38,7 @@ BALANCE_MARGIN = 0.04  # m: how far inside the soles' hull the COM target is kep
 ACROSS_LIMIT = 0.05
 SHIFT_PREVIEW = 0.6    # s: the weight moves onto the stance sole over this time before the other lifts
 SHIFT_LEAD = 0.1       # s: ... and is there this long before lift-off (the lifting sole's load ramp)
-SWITCH_BLEND = 0.3     # s: after the soles in contact change, the target joins the rule's over this time
+SWITCH_BLEND = 0.3     # s: after the soles in contact or the stance change, the target joins the rule's over this time
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
@@ -52,8 +53,8 @@ class BalanceTask(ComTask):
         self._state: State | None = None
         self._hulls: dict[tuple, tuple] = {}   # soles -> (placements, hull): they barely move in contact
         self._start: np.ndarray | None = None  # the COM's x-y at the first step
-        self._last: tuple | None = None        # (soles in contact, x-y target) at the previous call
-        self._switch = (-np.inf, np.zeros(2))  # (t, offset) of the last change of the soles in contact
+        self._last: tuple | None = None        # ((soles in contact, stance), x-y target) at the previous call
+        self._switch = (-np.inf, np.zeros(2))  # (t, offset) of the last change of that support
 
     def rows(self, t: float, state: State):
         self._state = state
@@ -66,22 +67,26 @@ class BalanceTask(ComTask):
             return c, cd, cdd
         if self._start is None:
             self._start = self._state.data.com[0][:2].copy()
-        point = self.reference.blend(t, self._start, self._support_point(t, frames, (c, cd, cdd)))
-        point = self._from_switch(t, frames, point)
+        shift = self._weight_shift(t, frames)
+        point = self.reference.blend(t, self._start, self._support_point(shift, (c, cd, cdd)))
+        point = self._from_switch(t, (frames, shift[1]), point)
         inside = self._inside(point[0], frames)
         if inside is None:
             c[:2], cd[:2], cdd[:2] = point
         else:  # held where the support allows, at rest
             c[:2], cd[:2], cdd[:2] = inside, 0.0, 0.0
-        self._last = (frames, c[:2].copy())
+        self._last = ((frames, shift[1]), c[:2].copy())
         return c, cd, cdd
 
-    def _from_switch(self, t: float, frames: tuple, point):
-        """The target made continuous where the soles in contact change: at a landing, the rule's point
-        for two soles (between them) can lie 20 cm from the stance sole where the target was. The gap
-        at the switch fades out over SWITCH_BLEND s (minimum jerk); both ends are inside the new hull,
-        and so is every point between."""
-        if self._last is not None and self._last[0] != frames:
+    def _from_switch(self, t: float, support: tuple, point):
+        """The target made continuous where `support`, the soles in contact and the stance soles of a
+        weight shift, changes: at a landing, the rule's point for two soles (between them) can lie 20 cm
+        from the stance sole where the target was, and so can it where the stack calls a lift-off off
+        after the weight went onto the stance sole (05_12 at 1.61 s: the target jumped 21 cm, the robot
+        swung its upper body to its joint limits to follow, and fell 1.8 s later). The gap at the
+        switch fades out over SWITCH_BLEND s (minimum jerk); both ends are inside the hull of the soles
+        in contact, and so is every point between."""
+        if self._last is not None and self._last[0] != support:
             self._switch = (t, self._last[1] - point[0])
         t0, offset = self._switch
         if t - t0 < SWITCH_BLEND:
@@ -89,10 +94,10 @@ class BalanceTask(ComTask):
             point = (point[0] + (1.0 - s) * offset, point[1] - rate * offset, point[2] - curve * offset)
         return point
 
-    def _support_point(self, t: float, frames: tuple, com: tuple):
+    def _support_point(self, shift: tuple, com: tuple):
         """(p, ṗ, p̈): the target's x-y before the start blend and the hull (see the module's doc), from the
-        reference COM's (c, ċ, c̈) `com`. The soles stand still while in contact, so the point moves only
-        through λ and the weight shift."""
+        reference COM's (c, ċ, c̈) `com` and the weight shift `shift` (_weight_shift). The soles stand
+        still while in contact, so the point moves only through λ and the weight shift."""
         data = self._state.data
         centres = [(data.oMf[c.frame_id].rotation @ self._centroids[c.frame] + data.oMf[c.frame_id].translation)[:2]
                    for c in self.surfaces.values()]
@@ -114,7 +119,7 @@ class BalanceTask(ComTask):
                 point[0] = point[0] + np.sign(across) * ACROSS_LIMIT * normal
         else:
             point = (np.mean(centres, axis=0), zero, zero)
-        (share, share_rate, share_curve), stance = self._weight_shift(t, frames)
+        (share, share_rate, share_curve), stance = shift
         if share > 0.0:  # towards the nearest point `margin` inside the stance soles (taken as still)
             goal = self._inside(point[0], stance)
             if goal is not None:

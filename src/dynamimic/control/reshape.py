@@ -41,7 +41,7 @@ RAMP = 0.3          # s: a hold blends in after its start and out after its end
 LEAD = 1.0          # s: a hold starts this long before the failure at least (05_12's joints build speed ~0.7 s)
 AFTER = 0.5         # s: and ends this long after it
 FIRST_SHARE = 0.5   # how far the first hold at a place pulls q* toward its start pose
-MAX_RUNS = 6        # runs in all, each from t = 0
+MAX_RUNS = 8        # runs in all, each from t = 0 (05_12 needs 7)
 
 
 @dataclass(frozen=True)
