@@ -105,6 +105,25 @@ def test_a_lift_off_called_off_after_the_weight_shift_moves_the_target_back_with
     assert np.allclose(targets[times >= call_off + SWITCH_BLEND], targets[0], atol=1e-9)
 
 
+def test_a_weight_shift_starting_right_after_a_landing_keeps_the_target_velocity_continuous(talos):
+    """The left sole lands at 2.2 s and lifts again at 2.9 s: the weight shift for that lift-off starts
+    at 2.3 s, while the landing's blend (SWITCH_BLEND) still moves the target. The blends add up, and the
+    new gap is taken where the target was heading: no step of the target's velocity (the gap taken from
+    the last target held the target still for one step, 0.3 m/s; a blend restarted at the second change
+    would have dropped the first one's rate)."""
+    reference = ReferenceTrajectory(standing_reference(talos, 4.0), talos)
+    left, right = (c.frame for c in talos.contacts)
+    schedules = [ContactSchedule(left, [Window(-np.inf, 1.5), Window(2.2, 2.9), Window(3.6, np.inf)]),
+                 ContactSchedule(right, [Window(-np.inf, np.inf)])]
+    task = BalanceTask("balance", talos, reference, schedules, 100.0)
+    task.rows(0.0, state_at(talos, reference.configuration(0.0)))
+    times = np.arange(2.0, 2.8, 1e-3)
+    targets = np.array([task.target(t)[0][:2] for t in times])
+    assert np.ptp(targets[(times >= 2.2) & (times < 2.5)], axis=0).max() > 0.01   # the landing's blend moves it
+    # the blend's own acceleration is ~13 m/s² at most: ~1.3e-5 m per (1 ms)², a velocity jump of 1 m/s 1e-3 m
+    assert np.abs(np.diff(targets, 2, axis=0)).max() < 1e-4
+
+
 def test_swing_target_starts_at_the_foot_and_lands_flat_where_the_reference_steps(talos):
     reference = ReferenceTrajectory(standing_reference(talos, 3.0), talos)
     left, right = talos.contacts

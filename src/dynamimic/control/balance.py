@@ -39,6 +39,7 @@ ACROSS_LIMIT = 0.05
 SHIFT_PREVIEW = 0.6    # s: the weight moves onto the stance sole over this time before the other lifts
 SHIFT_LEAD = 0.1       # s: ... and is there this long before lift-off (the lifting sole's load ramp)
 SWITCH_BLEND = 0.3     # s: after the soles in contact or the stance change, the target joins the rule's over this time
+MAX_STEP = 0.01        # s: calls of the target this close are consecutive steps of one run
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
@@ -53,8 +54,8 @@ class BalanceTask(ComTask):
         self._state: State | None = None
         self._hulls: dict[tuple, tuple] = {}   # soles -> (placements, hull): they barely move in contact
         self._start: np.ndarray | None = None  # the COM's x-y at the first step
-        self._last: tuple | None = None        # ((soles in contact, stance), x-y target) at the previous call
-        self._switch = (-np.inf, np.zeros(2))  # (t, offset) of the last change of that support
+        self._last: tuple | None = None        # ((soles in contact, stance), t, x-y target, its rate) at the previous call
+        self._switches: list[tuple[float, np.ndarray]] = []   # (t, offset) of the changes of that support being blended
 
     def rows(self, t: float, state: State):
         self._state = state
@@ -75,7 +76,7 @@ class BalanceTask(ComTask):
             c[:2], cd[:2], cdd[:2] = point
         else:  # held where the support allows, at rest
             c[:2], cd[:2], cdd[:2] = inside, 0.0, 0.0
-        self._last = ((frames, shift[1]), c[:2].copy())
+        self._last = ((frames, shift[1]), t, c[:2].copy(), cd[:2].copy())
         return c, cd, cdd
 
     def _from_switch(self, t: float, support: tuple, point):
@@ -83,13 +84,24 @@ class BalanceTask(ComTask):
         weight shift, changes: at a landing, the rule's point for two soles (between them) can lie 20 cm
         from the stance sole where the target was, and so can it where the stack calls a lift-off off
         after the weight went onto the stance sole (05_12 at 1.61 s: the target jumped 21 cm, the robot
-        swung its upper body to its joint limits to follow, and fell 1.8 s later). The gap at the
-        switch fades out over SWITCH_BLEND s (minimum jerk); both ends are inside the hull of the soles
-        in contact, and so is every point between."""
+        swung its upper body to its joint limits to follow, and fell 1.8 s later). The gap at each
+        change fades out over SWITCH_BLEND s (minimum jerk), on top of those still fading (a weight shift
+        that starts soon after a landing leaves the landing's blend as it was); `_target` keeps the sum
+        inside the hull of the soles in contact."""
+        self._switches = [(t0, offset) for t0, offset in self._switches if t - t0 < SWITCH_BLEND]
+        point = self._blended(t, point)
         if self._last is not None and self._last[0] != support:
-            self._switch = (t, self._last[1] - point[0])
-        t0, offset = self._switch
-        if t - t0 < SWITCH_BLEND:
+            # where the target would be now, had nothing changed (from the last step; after a time with
+            # no sole in contact, where the target is not kept, from where it was)
+            _, t_last, p_last, rate_last = self._last
+            ahead = t - t_last if t - t_last <= MAX_STEP else 0.0
+            self._switches.append((t, p_last + rate_last * ahead - point[0]))
+            point = self._blended(t, point, self._switches[-1:])
+        return point
+
+    def _blended(self, t: float, point, switches=None):
+        """(p, ṗ, p̈) plus the fading gaps of `switches` (default: all)."""
+        for t0, offset in self._switches if switches is None else switches:
             s, rate, curve = min_jerk((t - t0) / SWITCH_BLEND, SWITCH_BLEND)
             point = (point[0] + (1.0 - s) * offset, point[1] - rate * offset, point[2] - curve * offset)
         return point
