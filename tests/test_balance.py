@@ -36,6 +36,18 @@ def state_at(robot, q, t=0.0) -> State:
     return State(t, q, v, robot.model, data)
 
 
+def balance_on(talos, left_windows, duration=3.0):
+    """The balance task over the standing reference, the left sole in contact over `left_windows` and
+    the right always, its state taken at the start; and the schedules (the tests change them)."""
+    reference = ReferenceTrajectory(standing_reference(talos, duration), talos)
+    left, right = (c.frame for c in talos.contacts)
+    schedules = [ContactSchedule(left, left_windows), ContactSchedule(right, [Window(-np.inf, np.inf)])]
+    task = BalanceTask("balance", talos, reference, schedules, 100.0)
+    state = state_at(talos, reference.configuration(0.0))
+    task.rows(0.0, state)
+    return task, schedules, state
+
+
 def test_a_start_leaning_out_of_its_soles_is_moved_over_them_and_they_stay(talos):
     q = talos.q_reference.copy()
     for joint in ("leg_left_5_joint", "leg_right_5_joint"):   # ankle pitch: the soles turn under a leaning body
@@ -56,14 +68,10 @@ def test_a_start_leaning_out_of_its_soles_is_moved_over_them_and_they_stay(talos
 
 
 def test_balance_target_moves_onto_the_stance_sole_before_the_other_lifts(talos):
-    reference = ReferenceTrajectory(standing_reference(talos, 3.0), talos)
     lift = 1.5
+    task, _, state = balance_on(talos, [Window(-np.inf, lift), Window(2.2, np.inf)])
+    reference = task.reference
     left, right = (c.frame for c in talos.contacts)
-    schedules = [ContactSchedule(left, [Window(-np.inf, lift), Window(2.2, np.inf)]),
-                 ContactSchedule(right, [Window(-np.inf, np.inf)])]
-    task = BalanceTask("balance", talos, reference, schedules, 100.0)
-    state = state_at(talos, reference.configuration(0.0))
-    task.rows(0.0, state)
     times = np.arange(0.6, 3.0, 1e-3)
     targets = np.array([task.target(t)[0][:2] for t in times])
     both = sole_points(talos, state.data, [left, right])
@@ -81,14 +89,9 @@ def test_balance_target_moves_onto_the_stance_sole_before_the_other_lifts(talos)
 
 
 def test_a_lift_off_called_off_after_the_weight_shift_moves_the_target_back_without_a_jump(talos):
-    reference = ReferenceTrajectory(standing_reference(talos, 3.0), talos)
     lift, call_off = 1.5, 1.45
-    left, right = (c.frame for c in talos.contacts)
-    schedules = [ContactSchedule(left, [Window(-np.inf, lift), Window(2.2, np.inf)]),
-                 ContactSchedule(right, [Window(-np.inf, np.inf)])]
-    task = BalanceTask("balance", talos, reference, schedules, 100.0)
-    state = state_at(talos, reference.configuration(0.0))
-    task.rows(0.0, state)
+    task, schedules, state = balance_on(talos, [Window(-np.inf, lift), Window(2.2, np.inf)])
+    right = talos.contacts[1].frame
     times = np.arange(0.6, 3.0, 1e-3)
     targets = []
     for t in times:
@@ -111,12 +114,7 @@ def test_a_weight_shift_starting_right_after_a_landing_keeps_the_target_velocity
     new gap is taken where the target was heading: no step of the target's velocity (the gap taken from
     the last target held the target still for one step, 0.3 m/s; a blend restarted at the second change
     would have dropped the first one's rate)."""
-    reference = ReferenceTrajectory(standing_reference(talos, 4.0), talos)
-    left, right = (c.frame for c in talos.contacts)
-    schedules = [ContactSchedule(left, [Window(-np.inf, 1.5), Window(2.2, 2.9), Window(3.6, np.inf)]),
-                 ContactSchedule(right, [Window(-np.inf, np.inf)])]
-    task = BalanceTask("balance", talos, reference, schedules, 100.0)
-    task.rows(0.0, state_at(talos, reference.configuration(0.0)))
+    task, _, _ = balance_on(talos, [Window(-np.inf, 1.5), Window(2.2, 2.9), Window(3.6, np.inf)], 4.0)
     times = np.arange(2.0, 2.8, 1e-3)
     targets = np.array([task.target(t)[0][:2] for t in times])
     assert np.ptp(targets[(times >= 2.2) & (times < 2.5)], axis=0).max() > 0.01   # the landing's blend moves it
