@@ -109,28 +109,35 @@ class BalanceTask(ComTask):
     def _support_point(self, shift: tuple, com: tuple):
         """(p, ṗ, p̈): the target's x-y before the start blend and the hull (see the module's doc), from the
         reference COM's (c, ċ, c̈) `com` and the weight shift `shift` (_weight_shift). The soles stand
-        still while in contact, so the point moves only through λ and the weight shift."""
+        still while in contact, so the point moves only through λ and the weight shift. In scalars: numpy
+        costs a microsecond an operation on these 2-vectors, and this runs at every step."""
         data = self._state.data
-        centres = [(data.oMf[c.frame_id].rotation @ self._centroids[c.frame] + data.oMf[c.frame_id].translation)[:2]
-                   for c in self.surfaces.values()]
-        zero = np.zeros(2)
+        centres = [data.oMf[c.frame_id].act(self._centroids[c.frame])[:2].tolist() for c in self.surfaces.values()]
         if len(centres) == 2:  # the soles' centres, whether in contact or not: no jump at a switch
-            axis = centres[1] - centres[0]
-            scale = max(axis @ axis, 1e-12)
-            c, cd, cdd = com
-            lam = (c[:2] - centres[0]) @ axis / scale
-            rate, curve = (cd[:2] @ axis / scale, cdd[:2] @ axis / scale) if 0.0 < lam < 1.0 else (0.0, 0.0)
-            point = [centres[0] + min(max(float(lam), 0.0), 1.0) * axis, rate * axis, curve * axis]
+            (x0, y0), (x1, y1) = centres
+            ax, ay = x1 - x0, y1 - y0
+            scale = max(ax * ax + ay * ay, 1e-12)
+            (cx, cy), (vx, vy), (wx, wy) = (x[:2].tolist() for x in com)
+            lam = ((cx - x0) * ax + (cy - y0) * ay) / scale
+            rate, curve = ((vx * ax + vy * ay) / scale, (wx * ax + wy * ay) / scale) if 0.0 < lam < 1.0 else (0.0, 0.0)
+            along = min(max(lam, 0.0), 1.0)
+            p = [x0 + along * ax, y0 + along * ay]
+            v, a = [rate * ax, rate * ay], [curve * ax, curve * ay]
             # plus the reference COM's offset across the segment, up to ACROSS_LIMIT
-            normal = np.array([-axis[1], axis[0]]) / np.sqrt(scale)
-            across = (c[:2] - centres[0]) @ normal
+            norm = np.sqrt(scale)
+            nx, ny = -ay / norm, ax / norm
+            across = (cx - x0) * nx + (cy - y0) * ny
             if abs(across) < ACROSS_LIMIT:
-                point = [point[0] + across * normal, point[1] + (cd[:2] @ normal) * normal,
-                         point[2] + (cdd[:2] @ normal) * normal]
+                v_across, a_across = vx * nx + vy * ny, wx * nx + wy * ny
+                p = [p[0] + across * nx, p[1] + across * ny]
+                v = [v[0] + v_across * nx, v[1] + v_across * ny]
+                a = [a[0] + a_across * nx, a[1] + a_across * ny]
             else:
-                point[0] = point[0] + np.sign(across) * ACROSS_LIMIT * normal
+                offset = np.copysign(ACROSS_LIMIT, across)
+                p = [p[0] + offset * nx, p[1] + offset * ny]
+            point = (np.array(p), np.array(v), np.array(a))
         else:
-            point = (np.mean(centres, axis=0), zero, zero)
+            point = (np.mean(centres, axis=0), np.zeros(2), np.zeros(2))
         (share, share_rate, share_curve), stance = shift
         if share > 0.0:  # towards the nearest point `margin` inside the stance soles (taken as still)
             goal = self._inside(point[0], stance)

@@ -35,15 +35,17 @@ class SoleContact:
         self.frame_id = surface.frame_id
         self.vertices = surface.vertices
         self.anchor = anchor
+        self._anchor_position, self._anchor_rotation_t = anchor.translation.copy(), anchor.rotation.T.copy()
         self.kp, self.kd = kp, 2.0 * np.sqrt(kp)
         per_vertex = _pyramid(friction) if friction is not None else np.eye(3)
         self.per_vertex = per_vertex.shape[1]
         nv = len(self.vertices)
         # B (3np × n_forces): the solver's force variables -> vertex forces
         self.basis = np.kron(np.eye(nv), per_vertex)
-        self._G = np.zeros((6, 3 * nv))
-        for i in range(nv):
-            self._G[:3, 3 * i:3 * i + 3] = np.eye(3)
+        # G B = [B_1 … B_np; [r_1]× B_1 … [r_np]× B_np], B_i = per_vertex: the force rows are constant, and
+        # the moment rows linear in the lever arms, [r]× P = Σ_j r_j [e_j]× P (generator)
+        self._force_rows = np.tile(per_vertex, nv)
+        self._moment_parts = np.concatenate([_skew(e) @ per_vertex for e in np.eye(3)])   # (3·3, k): j-th block [e_j]× P
         # lower bounds of the variables: ρ >= 0, or f_z >= 0 with f_x, f_y free
         self.lower = np.zeros(self.n_forces) if friction is not None else np.tile([-np.inf, -np.inf, 0.0], nv)
         # per vertex: the row giving f_z from the variables
@@ -61,19 +63,18 @@ class SoleContact:
         """The right-hand side of the contact's 6 acceleration rows J_c q̈ = rhs (J = its Jacobian)."""
         M = data.oMf[self.frame_id]
         drift = pin.getFrameClassicalAcceleration(model, data, self.frame_id, LWA).vector
-        error = np.concatenate([M.translation - self.anchor.translation,
-                                pin.log3(M.rotation @ self.anchor.rotation.T)])
-        return -drift - self.kp * error - self.kd * (J @ v)
+        rhs = -drift - self.kd * (J @ v)
+        rhs[:3] -= self.kp * (M.translation - self._anchor_position)
+        rhs[3:] -= self.kp * pin.log3(M.rotation @ self._anchor_rotation_t)
+        return rhs
 
     def generator(self, data) -> np.ndarray:
         """G B (6 × n_forces): the force variables -> wrench at the sole origin (world axes)."""
         r = self.vertices @ data.oMf[self.frame_id].rotation.T  # lever arms, world axes
-        G = self._G
-        # the moment block of each vertex is [r_i]×
-        G[3, 1::3], G[3, 2::3] = -r[:, 2], r[:, 1]
-        G[4, 0::3], G[4, 2::3] = r[:, 2], -r[:, 0]
-        G[5, 0::3], G[5, 1::3] = -r[:, 1], r[:, 0]
-        return G @ self.basis
+        k = self.per_vertex
+        # vertex i's moment block Σ_j r_ij [e_j]× P, for all i in one product: (np, 3 rows, k) -> (3, np·k)
+        moments = (r @ self._moment_parts.reshape(3, 3 * k)).reshape(len(r), 3, k).transpose(1, 0, 2)
+        return np.vstack([self._force_rows, moments.reshape(3, -1)])
 
     def vertex_positions(self, data) -> np.ndarray:
         M = data.oMf[self.frame_id]
@@ -82,6 +83,11 @@ class SoleContact:
     def vertex_forces(self, variables: np.ndarray) -> np.ndarray:
         """(np, 3) vertex forces, world frame, from the solver's force variables."""
         return (self.basis @ variables).reshape(-1, 3)
+
+
+def _skew(e: np.ndarray) -> np.ndarray:
+    """[e]×: the matrix of e × ·."""
+    return np.array([[0.0, -e[2], e[1]], [e[2], 0.0, -e[0]], [-e[1], e[0], 0.0]])
 
 
 def _pyramid(mu: float) -> np.ndarray:

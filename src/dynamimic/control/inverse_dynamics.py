@@ -133,6 +133,7 @@ class InverseDynamics:
         nv = self.model.nv
         self._zero = np.zeros(nv)
         self._rest: dict[int, Level] = {}
+        self._task_matrices: dict[tuple, tuple] = {}   # see _task_matrix
         self._bounds: dict[tuple, Level] = {}    # active contacts -> their force bounds (_force_bounds)
         self._joint_rows: dict[int, np.ndarray] = {}   # n -> the rows selecting q̈ of the actuated joints
         self._committed: set[tuple[str, float]] = set()   # lift-offs whose load ramp has begun
@@ -275,22 +276,35 @@ class InverseDynamics:
         return self._bounds[key]
 
     def _task_levels(self, state: State, n: int) -> list[Level]:
-        nv = self.model.nv
         levels = []
         for _, tasks in self.stack.task_levels(state.t):
             rows = [task.rows(state.t, state) for task in tasks]
-            A = np.zeros((sum(J.shape[0] for J, _ in rows), n))
-            A[:, :nv] = np.vstack([J for J, _ in rows])
-            levels.append(Level.equality(A, np.concatenate([r for _, r in rows]), "+".join(t.name for t in tasks),
-                                         self.options.task_damping))
+            rhs = rows[0][1] if len(rows) == 1 else np.concatenate([r for _, r in rows])
+            A, name = self._task_matrix(tasks, [J for J, _ in rows], n)
+            levels.append(Level.equality(A, rhs, name, self.options.task_damping))
         # Lowest level: where the tasks leave the motion free, the robot does not accelerate. Without it
         # the least-norm tie-break would trade ‖f‖ for ‖q̈‖ and let a task-free robot sag.
         if n not in self._rest:  # constant for a number of force variables
-            rest = np.zeros((nv, n))
-            rest[:, :nv] = np.eye(nv)
-            self._rest[n] = Level.equality(rest, np.zeros(nv), "rest")
+            rest = np.zeros((self.model.nv, n))
+            rest[:, :self.model.nv] = np.eye(self.model.nv)
+            self._rest[n] = Level.equality(rest, np.zeros(self.model.nv), "rest")
         levels.append(self._rest[n])
         return levels
+
+    def _task_matrix(self, tasks: list, jacobians: list[np.ndarray], n: int) -> tuple[np.ndarray, str]:
+        """A level's rows on x = (q̈, ρ) from its tasks' Jacobians, and its name. Kept (read-only) while
+        every Jacobian is the very array of the last step: the posture tasks' selections are constant,
+        and rebuilding the 32 × n matrix of a posture level cost more than its tasks' rows."""
+        key = (tuple(map(id, tasks)), n)
+        kept = self._task_matrices.get(key)
+        if kept is not None and all(J is J_kept for J, J_kept in zip(jacobians, kept[0])):
+            return kept[1], kept[2]
+        A = np.zeros((sum(J.shape[0] for J in jacobians), n))
+        A[:, :self.model.nv] = jacobians[0] if len(jacobians) == 1 else np.vstack(jacobians)
+        A.setflags(write=False)
+        name = "+".join(t.name for t in tasks)
+        self._task_matrices[key] = (jacobians, A, name)
+        return A, name
 
     def _limit_levels(self, state: State, dyn_A: np.ndarray, b: np.ndarray, n: int) -> list[Level]:
         """Joint limits, then torque limits: two levels, since their rows have different units and a
@@ -299,18 +313,21 @@ class InverseDynamics:
         levels = []
         if opt.joint_limits:
             # One row per joint (two parallel rows would make a degenerate corner for the QP): the
-            # velocity bound and the braking bound, the position's winning where they conflict.
-            q, v, dt = state.q[7:], state.v[6:], opt.dt
-            pos_hi = braking_bound(model.upperPositionLimit[7:] - q, v, opt.limit_deceleration, dt)
-            pos_lo = np.minimum(-braking_bound(q - model.lowerPositionLimit[7:], -v, opt.limit_deceleration, dt), pos_hi)
+            # velocity bound and the braking bound, the position's winning where they conflict. Both
+            # sides' braking bounds in one call (upper, then lower seen as an upper bound of −q).
+            q, v, dt, nj = state.q[7:], state.v[6:], opt.dt, nv - 6
+            braking = braking_bound(np.concatenate([model.upperPositionLimit[7:] - q, q - model.lowerPositionLimit[7:]]),
+                                    np.concatenate([v, -v]), opt.limit_deceleration, dt)
+            pos_hi = braking[:nj]
+            pos_lo = np.minimum(-braking[nj:], pos_hi)
             lower = np.maximum(pos_lo, (-model.velocityLimit[6:] - v) / dt)
             upper = np.minimum(pos_hi, (model.velocityLimit[6:] - v) / dt)
             clash = lower > upper
             if clash.any():
                 lower[clash], upper[clash] = pos_lo[clash], pos_hi[clash]
             if n not in self._joint_rows:
-                self._joint_rows[n] = np.zeros((nv - 6, n))
-                self._joint_rows[n][np.arange(nv - 6), np.arange(6, nv)] = 1.0
+                self._joint_rows[n] = np.zeros((nj, n))
+                self._joint_rows[n][np.arange(nj), np.arange(6, nv)] = 1.0
             levels.append(Level(self._joint_rows[n], lower, upper, "joint limits"))
         if opt.torque_limits and self._torque_rows is not None:
             rows = self._torque_rows
@@ -319,8 +336,8 @@ class InverseDynamics:
             # put it on the weakest joints (05_09 at 5.0 s: a 22 N·m shoulder at 3.7 times its limit,
             # 1.4 times for the worst joint in shares).
             scale = self._tau_scale
-            levels.append(Level(dyn_A[rows] * scale[:, None], -1.0 - b[rows] * scale, 1.0 - b[rows] * scale,
-                                "torque limits"))
+            b_scaled = b[rows] * scale
+            levels.append(Level(dyn_A[rows] * scale[:, None], -1.0 - b_scaled, 1.0 - b_scaled, "torque limits"))
         return levels
 
     # ----- the step -----

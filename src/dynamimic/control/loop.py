@@ -127,7 +127,12 @@ class Motion:
 
 def posture_target(reference: ReferenceTrajectory, v_indices: np.ndarray):
     cols = contiguous_index(np.asarray(v_indices) - 6)
-    return lambda t: tuple(x[cols] for x in reference.joints(t))
+
+    def target(t: float):
+        q, v, a = reference.joints(t)
+        return q[cols], v[cols], a[cols]
+
+    return target
 
 
 def default_stack(robot: RobotModel, reference: ReferenceTrajectory, posture_kp: float = 100.0,

@@ -46,7 +46,10 @@ class TaskEntry:
     windows: tuple[Window, ...] = ALWAYS
 
     def active(self, t: float) -> bool:
-        return any(w.contains(t) for w in self.windows)
+        for w in self.windows:   # (loops, not any(generator): several calls per task and control step)
+            if w.contains(t):
+                return True
+        return False
 
 
 @dataclass
@@ -59,7 +62,7 @@ class ContactSchedule:
     cuts: list[Window] = field(default_factory=list)
 
     def active(self, t: float) -> bool:
-        return any(w.contains(t) for w in self.windows)
+        return self.window_at(t) is not None
 
     def swinging(self, t: float) -> bool:
         """Off the floor for a swing at t (neither in contact nor in a slide)."""
@@ -85,7 +88,10 @@ class ContactSchedule:
 
     def window_at(self, t: float) -> Window | None:
         """The contact window that contains t, if any."""
-        return next((w for w in self.windows if w.contains(t)), None)
+        for w in self.windows:
+            if w.start <= t <= w.end:
+                return w
+        return None
 
     def load_share(self, t: float, transition: float, t_end: float) -> float:
         """Share in [0, 1] of the full load the sole may carry at t: 0 → 1 over `transition` after

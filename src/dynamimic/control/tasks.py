@@ -65,9 +65,10 @@ class PostureTask:
 
     def rows(self, t: float, state: State):
         q_ref, v_ref, a_ref = self.target(t)
-        rhs = self.kp * (q_ref - state.q[self._q_index]) + self.kd * (v_ref - state.v[self._v_index])
+        rhs = self.kp * (q_ref - state.q[self._q_index])
+        rhs += self.kd * (v_ref - state.v[self._v_index])
         if self.feedforward:
-            rhs = rhs + a_ref
+            rhs += a_ref
         if self._J is None or self._J.shape[1] != state.model.nv:
             self._J = np.zeros((len(self.v_indices), state.model.nv))
             self._J[np.arange(len(self.v_indices)), self.v_indices] = 1.0
@@ -125,6 +126,7 @@ class ComTask:
     def __init__(self, name: str, mask, target: Trajectory, kp: float):
         self.name = name
         self.mask = np.asarray(mask, dtype=bool)
+        self._axes = contiguous_index(np.flatnonzero(self.mask))
         self.target = target
         self.kp, self.kd = kp, derivative_gain(kp)
 
@@ -132,10 +134,12 @@ class ComTask:
         return f"ComTask({self.name!r}, axes={self.mask.astype(int).tolist()}, kp={self.kp:g})"
 
     def rows(self, t: float, state: State):
-        c_ref, cd_ref, cdd_ref = (np.asarray(a, dtype=float) for a in self.target(t))
-        data = state.data
-        rhs = cdd_ref + self.kd * (cd_ref - data.vcom[0]) + self.kp * (c_ref - data.com[0]) - data.acom[0]
-        return data.Jcom[self.mask], rhs[self.mask]
+        c_ref, cd_ref, cdd_ref = self.target(t)
+        data, axes = state.data, self._axes
+        rhs = self.kd * (np.asarray(cd_ref, dtype=float)[axes] - data.vcom[0][axes])
+        rhs += self.kp * (np.asarray(c_ref, dtype=float)[axes] - data.com[0][axes])
+        rhs += np.asarray(cdd_ref, dtype=float)[axes] - data.acom[0][axes]
+        return data.Jcom[axes], rhs
 
 
 def _wrap(angle: np.ndarray) -> np.ndarray:

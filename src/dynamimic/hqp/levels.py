@@ -43,17 +43,21 @@ class Level:
     feasible: bool = False
 
     def __post_init__(self):
-        self.A = np.asarray(self.A, dtype=float)
-        if self.A.ndim != 2:
-            self.A = np.atleast_2d(self.A)
-            if self.A.size == 0:
-                self.A = self.A.reshape(0, self.A.shape[-1] if self.A.ndim == 2 else 0)
-        self.lb = np.asarray(self.lb, dtype=float).reshape(-1)
-        self.ub = np.asarray(self.ub, dtype=float).reshape(-1)
+        # (the inverse dynamics builds ~10 levels a step, already in this form: conversions skipped)
+        if not _is_float_array(self.A, 2):
+            self.A = np.asarray(self.A, dtype=float)
+            if self.A.ndim != 2:
+                self.A = np.atleast_2d(self.A)
+                if self.A.size == 0:
+                    self.A = self.A.reshape(0, self.A.shape[-1] if self.A.ndim == 2 else 0)
+            self.A = np.ascontiguousarray(self.A)
+        if not _is_float_array(self.lb, 1):
+            self.lb = np.asarray(self.lb, dtype=float).reshape(-1)
+        if not _is_float_array(self.ub, 1):
+            self.ub = np.asarray(self.ub, dtype=float).reshape(-1)
         m = self.A.shape[0]
         if self.lb.shape != (m,) or self.ub.shape != (m,):
             raise HqpInputError(f"{self._label}: A has {m} rows but lb has {self.lb.size} and ub {self.ub.size}")
-        self.A = np.ascontiguousarray(self.A)
         problem, row, is_equality, all_equality = _cascade.check_level(self.A, self.lb, self.ub)
         if problem:
             raise HqpInputError(f"{self._label}: {self._problem(problem, row)}")
@@ -96,6 +100,11 @@ class Level:
         inequalities. Violations under VIOLATED_TOL·(1 + |A x|) are QP round-off on an active row.
         """
         return self.is_equality | (self.violation(x) > VIOLATED_TOL * (1.0 + np.abs(self.A @ x)))
+
+
+def _is_float_array(x, ndim: int) -> bool:
+    """x is a C-contiguous float64 array of `ndim` dimensions (what the compiled cascade reads as is)."""
+    return type(x) is np.ndarray and x.ndim == ndim and x.dtype == np.float64 and x.flags.c_contiguous
 
 
 @dataclass

@@ -308,7 +308,9 @@ std::vector<int> equality_sense(const Vec& lo, const Vec& hi) {
 
 // The nullspace of an m×r C from the pivoted QR of Cᵀ: Cᵀ P = Q [R; 0], spanned by Q's columns from
 // `rank` on. X Q[:, rank:] goes through the k = min(m, r) reflectors where 4k < r − rank (the COM
-// levels: few rows on many free variables), else through Q formed once (cascade.py measured it).
+// levels: few rows on many free variables), else through Q[:, rank:] formed once (cascade.py measured
+// it): the reflectors applied to [0; I], not the whole of Q formed (the demo's 32-row posture level
+// left 17 of 49 columns, and forming all 49 took a sixth of the cascade's time).
 class Nullspace {
   public:
     explicit Nullspace(const Mat& C) : r_(static_cast<int>(C.cols())), k_(static_cast<int>(std::min(C.rows(), C.cols()))) {
@@ -322,25 +324,32 @@ class Nullspace {
     int rank() const { return rank_; }
     int rows() const { return static_cast<int>(qr_.cols()); }
 
-    Mat basis() const { return complete().rightCols(r_ - rank_); }
+    // Q[:, rank:], orthonormal.
+    const Mat& basis() const {
+        if (!basis_) {
+            Timed timed(timing.factorisations);
+            Mat E = Mat::Zero(r_, r_ - rank_);
+            E.bottomRows(r_ - rank_).setIdentity();
+            if (k_) E.applyOnTheLeft(qr_.householderQ());
+            basis_ = std::move(E);
+        }
+        return *basis_;
+    }
 
     Mat times(const Mat& X) const {
         if (k_ == 0 || X.rows() == 0) return X.rightCols(r_ - rank_);
+        if (!reflectors()) return X * basis();
         Timed timed(timing.factorisations);
-        if (reflectors()) {
-            Mat XQ = X * qr_.householderQ();
-            return XQ.rightCols(r_ - rank_);
-        }
-        return X * complete().rightCols(r_ - rank_);
+        Mat XQ = X * qr_.householderQ();
+        return XQ.rightCols(r_ - rank_);
     }
 
     // Q[:, :rank] y: a point of C's row space from its coordinates.
     Vec from_row_space(const Vec& y) const {
-        if (k_ == 0) return Vec::Zero(r_);
-        if (!reflectors()) return complete().leftCols(rank_) * y;
         Vec full = Vec::Zero(r_);
         full.head(rank_) = y;
-        return qr_.householderQ() * full;
+        if (k_) full.applyOnTheLeft(qr_.householderQ());
+        return full;
     }
 
     // Least-norm least-squares solution of C z ≈ d (damped: + λ²‖z‖²). z = Q1 y with R1ᵀ y ≈ Pᵀ d: a
@@ -370,13 +379,9 @@ class Nullspace {
 
   private:
     bool reflectors() const { return 4 * k_ < r_ - rank_; }
-    const Mat& complete() const {
-        if (!Q_) Q_ = Mat(qr_.householderQ());
-        return *Q_;
-    }
     Eigen::ColPivHouseholderQR<Mat> qr_;
     int r_, k_, rank_;
-    mutable std::optional<Mat> Q_;
+    mutable std::optional<Mat> basis_;
 };
 
 // ---------------------------------------------------------------------------------------------------
