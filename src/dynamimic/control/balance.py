@@ -52,7 +52,7 @@ class BalanceTask(ComTask):
         self._centroids = {c.frame: c.vertices.mean(axis=0) for c in robot.contacts}   # sole frame
         self.margin = margin
         self._state: State | None = None
-        self._hulls: dict[tuple, tuple] = {}   # soles -> (placements, hull): they barely move in contact
+        self._hulls: dict[tuple, tuple] = {}   # soles -> (placements, hull, its edges): they barely move in contact
         self._start: np.ndarray | None = None  # the COM's x-y at the first step
         self._last: tuple | None = None        # ((soles in contact, stance), t, x-y target, its rate) at the previous call
         self._switches: list[tuple[float, np.ndarray]] = []   # (t, offset) of the changes of that support being blended
@@ -166,19 +166,25 @@ class BalanceTask(ComTask):
         return (u * u * (3.0 - 2.0 * u), 6.0 * u * (1.0 - u) / span, (6.0 - 12.0 * u) / span ** 2), stance
 
     def _inside(self, p: np.ndarray, frames: tuple) -> np.ndarray | None:
-        """p projected `margin` inside the hull of these soles (None when it already is)."""
-        return _project_inside(p, self._support(frames), self.margin)
+        """p projected `margin` inside the hull of these soles (None when it already is: the common case,
+        tested on the hull's edges kept with it)."""
+        hull, normals, offsets = self._support(frames)
+        if (normals @ p + offsets).max() <= 0.0:
+            return None
+        return _project_inside(p, hull, self.margin)
 
-    def _support(self, frames: tuple) -> ConvexHull:
-        """The hull of the soles' vertices, recomputed when a sole has moved (its placement's entries)
-        more than HULL_TOLERANCE from where it was: a contact's drift is a fraction of a millimetre."""
+    def _support(self, frames: tuple) -> tuple[ConvexHull, np.ndarray, np.ndarray]:
+        """The hull of the soles' vertices with its edges n·x + c + margin <= 0 (inside), recomputed when a
+        sole has moved (its placement's entries) more than HULL_TOLERANCE from where it was: a contact's
+        drift is a fraction of a millimetre."""
         data = self._state.data
         placements = np.array([data.oMf[self.surfaces[f].frame_id].homogeneous[:3] for f in frames])
         cached = self._hulls.get(frames)
         if cached is None or np.abs(cached[0] - placements).max() > HULL_TOLERANCE:
             points = np.vstack([self.surfaces[f].vertices @ M[:, :3].T + M[:, 3] for f, M in zip(frames, placements)])
-            cached = self._hulls[frames] = (placements, ConvexHull(points[:, :2]))
-        return cached[1]
+            hull = ConvexHull(points[:, :2])
+            cached = self._hulls[frames] = (placements, hull, hull.equations[:, :2].copy(), hull.equations[:, 2] + self.margin)
+        return cached[1:]
 
 
 HULL_TOLERANCE = 5e-4  # m

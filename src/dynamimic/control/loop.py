@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -290,29 +291,30 @@ class Performability:
         self.position_limits = (model.lowerPositionLimit[7:], model.upperPositionLimit[7:]) if options.joint_limits else None
 
     def check(self, t: float, res, idyn: InverseDynamics) -> None:
+        # (cheap where nothing is wrong: the reductions pick the joint or sole only to say which)
         ratio = np.abs(res.tau) / self.limits
         self.over = np.where(ratio > 1.0, self.over + 1, 0)
-        j = int(np.argmax(self.over))
-        if self.over[j] >= self.span:
+        if self.over.max() >= self.span:
+            j = int(np.argmax(self.over))
             raise DivergenceError(t, f"at t = {t:.3f} s {self.names[j]} has needed more than its torque limit "
                                   f"for {TORQUE_EXCESS_SPAN * 1e3:.0f} ms ({res.tau[j]:.0f} N.m, {ratio[j]:.1f} times "
                                   "it): the stack could not keep the motion performable")
         if self.position_limits is not None:
             q = idyn.state.q[7:]
             excess = np.maximum(self.position_limits[0] - q, q - self.position_limits[1])
-            j = int(np.argmax(excess))
-            if excess[j] > MAX_LIMIT_EXCESS:
+            if excess.max() > MAX_LIMIT_EXCESS:
+                j = int(np.argmax(excess))
                 raise DivergenceError(t, f"at t = {t:.3f} s {self.names[j]} is {excess[j] * 1e3:.0f} mrad beyond its position "
                                       "limit: the stack could not keep the motion performable")
         for frame, contact in idyn.active.items():
-            position = idyn.data.oMf[contact.surface.frame_id].translation
-            slip = np.linalg.norm(position[:2] - contact.anchor.translation[:2])
+            x, y, z = idyn.data.oMf[contact.surface.frame_id].translation.tolist()
+            x0, y0, z0 = contact.anchor.translation.tolist()
+            slip = math.hypot(x - x0, y - y0)
             if slip > MAX_SOLE_SLIP:
                 raise DivergenceError(t, f"at t = {t:.3f} s {frame} has slid {slip * 1e3:.0f} mm on the floor while "
                                       "in contact: the stack could not keep the motion performable")
-            lift = position[2] - contact.anchor.translation[2]
-            if lift > MAX_SOLE_LIFT:
-                raise DivergenceError(t, f"at t = {t:.3f} s {frame} is in contact {lift * 1e3:.0f} mm above the "
+            if z - z0 > MAX_SOLE_LIFT:
+                raise DivergenceError(t, f"at t = {t:.3f} s {frame} is in contact {(z - z0) * 1e3:.0f} mm above the "
                                       "floor: the stack could not keep the motion performable")
         for frame, due in idyn.waiting.items():
             if t - due > MAX_LANDING_DELAY:
