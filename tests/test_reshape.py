@@ -125,10 +125,11 @@ def test_holds_grow_where_the_runs_keep_failing(talos):
     assert len(strengthened([Hold(1.0, 2.0, 1.0), Hold(2.2, 3.0, 0.5)], 2.1, reference)) == 1
 
 
-def torso_speed(stack, t: float) -> float:
-    """The largest reference speed (rad/s) of the torso posture task at t."""
-    task = next(e.task for e in stack.tasks if e.task.name == "posture:torso")
-    return float(np.abs(task.target(t)[1]).max())
+def torso_speed(idyn, t: float) -> float:
+    """The largest reference speed (rad/s) of the torso's joints in their posture task at t."""
+    task = next(e.task for e in idyn.stack.tasks if e.task.name.startswith("posture:") and "torso" in e.task.name)
+    torso = np.isin(task.v_indices, idyn.robot.group_v_indices("torso"))
+    return float(np.abs(task.target(t)[1][torso]).max())
 
 
 class FailingSteps:
@@ -154,7 +155,7 @@ def test_a_run_that_falls_where_q_moves_fast_completes_once_held_back(talos, mon
 
     reference, _ = swaying_reference(talos)
     reference.contact[:] = True
-    FailingSteps(monkeypatch, lambda idyn, t: 1.5 <= t <= 2.5 and torso_speed(idyn.stack, t) > 1.0)
+    FailingSteps(monkeypatch, lambda idyn, t: 1.5 <= t <= 2.5 and torso_speed(idyn, t) > 1.0)
     messages = []
     run = run_reshaped(talos, reference, lambda trajectory: default_stack(talos, trajectory),
                        notify=messages.append)

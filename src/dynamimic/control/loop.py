@@ -151,11 +151,17 @@ def default_stack(robot: RobotModel, reference: ReferenceTrajectory, posture_kp:
     posture (None: keep)."""
     schedules = contact_schedules(robot, reference)
     stack = Stack(schedules)
+    # One posture task per (priority, kp) of the groups, over their joints in the groups' order: groups
+    # of one priority share a level anyway (the same rows), and one task makes them in one pass, where
+    # a task per group cost 40 µs of every control step.
+    posture: dict[tuple[float, float], list[str]] = {}
     for group in robot.joint_groups:
-        idx = robot.group_v_indices(group)
         priority, kp = (groups or {}).get(group, (None, None))
-        stack.add(PostureTask(f"posture:{group}", idx, posture_target(reference, idx), kp or posture_kp, feedforward),
-                  posture_priority if priority is None else priority)
+        posture.setdefault((posture_priority if priority is None else priority, kp or posture_kp), []).append(group)
+    for (priority, kp), names in posture.items():
+        idx = np.concatenate([robot.group_v_indices(group) for group in names])
+        stack.add(PostureTask("posture:" + "+".join(names), idx, posture_target(reference, idx), kp, feedforward),
+                  priority)
     if balance_kp > 0:
         # The COM follows the reference's relative to the feet, inside the support (balance.py); its
         # height shifted by what putting the soles on the floor moved the start (a few cm at most).
