@@ -45,7 +45,8 @@ class SoleContact:
         # G B = [B_1 … B_np; [r_1]× B_1 … [r_np]× B_np], B_i = per_vertex: the force rows are constant, and
         # the moment rows linear in the lever arms, [r]× P = Σ_j r_j [e_j]× P (generator)
         self._force_rows = np.tile(per_vertex, nv)
-        self._moment_parts = np.concatenate([_skew(e) @ per_vertex for e in np.eye(3)])   # (3·3, k): j-th block [e_j]× P
+        # (3, 3, k): [a, j] the a-th row of [e_j]× P
+        self._moment_parts = np.stack([_skew(e) @ per_vertex for e in np.eye(3)], axis=1)
         # lower bounds of the variables: ρ >= 0, or f_z >= 0 with f_x, f_y free
         self.lower = np.zeros(self.n_forces) if friction is not None else np.tile([-np.inf, -np.inf, 0.0], nv)
         # per vertex: the row giving f_z from the variables
@@ -71,10 +72,10 @@ class SoleContact:
     def generator(self, data) -> np.ndarray:
         """G B (6 × n_forces): the force variables -> wrench at the sole origin (world axes)."""
         r = self.vertices @ data.oMf[self.frame_id].rotation.T  # lever arms, world axes
-        k = self.per_vertex
-        # vertex i's moment block Σ_j r_ij [e_j]× P, for all i in one product: (np, 3 rows, k) -> (3, np·k)
-        moments = (r @ self._moment_parts.reshape(3, 3 * k)).reshape(len(r), 3, k).transpose(1, 0, 2)
-        return np.vstack([self._force_rows, moments.reshape(3, -1)])
+        # vertex i's moment block Σ_j r_ij [e_j]× P, for every row a and vertex i in one product:
+        # (3 rows, np, k), contiguous, so that (3, np·k) is a view
+        moments = r @ self._moment_parts
+        return np.concatenate([self._force_rows, moments.reshape(3, -1)])
 
     def vertex_positions(self, data) -> np.ndarray:
         M = data.oMf[self.frame_id]
