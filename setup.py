@@ -1,4 +1,5 @@
-"""Builds the compiled HQP cascade, dynamimic.hqp._cascade (the rest of the package is in pyproject.toml).
+"""Builds the compiled parts: the HQP cascade, dynamimic.hqp._cascade, and the contact rows of the control
+step, dynamimic.control._contacts (the rest of the package is in pyproject.toml).
 
 Eigen's headers come from cmeel-eigen, pybind11 from its wheel: both are build requirements only. daqp is
 not linked: the module calls the C API of the daqp that the `daqp` package loads (native/daqp_abi.h).
@@ -20,7 +21,10 @@ def eigen_include() -> str:
                        "the build needs cmeel-eigen, a build requirement in pyproject.toml")
 
 
-setup(ext_modules=[Pybind11Extension(
-    "dynamimic.hqp._cascade", ["src/dynamimic/hqp/native/cascade.cpp"],
-    include_dirs=[eigen_include()], cxx_std=17, define_macros=[("NDEBUG", None)],
-    extra_compile_args=["-O3", "-march=native", "-g0"])])
+def extension(name: str, source: str) -> Pybind11Extension:
+    return Pybind11Extension(name, [source], include_dirs=[eigen_include()], cxx_std=17,
+                             define_macros=[("NDEBUG", None)], extra_compile_args=["-O3", "-march=native", "-g0"])
+
+
+setup(ext_modules=[extension("dynamimic.hqp._cascade", "src/dynamimic/hqp/native/cascade.cpp"),
+                   extension("dynamimic.control._contacts", "src/dynamimic/control/native/contacts.cpp")])

@@ -18,6 +18,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..robot.model import ContactSurface
+from ._contacts import SoleRows
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
@@ -35,18 +36,13 @@ class SoleContact:
         self.frame_id = surface.frame_id
         self.vertices = surface.vertices
         self.anchor = anchor
-        self._anchor_position, self._anchor_rotation_t = anchor.translation.copy(), anchor.rotation.T.copy()
         self.kp, self.kd = kp, 2.0 * np.sqrt(kp)
         per_vertex = _pyramid(friction) if friction is not None else np.eye(3)
         self.per_vertex = per_vertex.shape[1]
         nv = len(self.vertices)
         # B (3np × n_forces): the solver's force variables -> vertex forces
         self.basis = np.kron(np.eye(nv), per_vertex)
-        # G B = [B_1 … B_np; [r_1]× B_1 … [r_np]× B_np], B_i = per_vertex: the force rows are constant, and
-        # the moment rows linear in the lever arms, [r]× P = Σ_j r_j [e_j]× P (generator)
-        self._force_rows = np.tile(per_vertex, nv)
-        # (3, 3, k): [a, j] the a-th row of [e_j]× P
-        self._moment_parts = np.stack([_skew(e) @ per_vertex for e in np.eye(3)], axis=1)
+        self._rows = SoleRows(self.vertices, per_vertex, anchor.translation, anchor.rotation, self.kp, self.kd)
         # lower bounds of the variables: ρ >= 0, or f_z >= 0 with f_x, f_y free
         self.lower = np.zeros(self.n_forces) if friction is not None else np.tile([-np.inf, -np.inf, 0.0], nv)
         # per vertex: the row giving f_z from the variables
@@ -57,25 +53,16 @@ class SoleContact:
         """Number of force variables."""
         return self.per_vertex * len(self.vertices)
 
-    def jacobian(self, model, data) -> np.ndarray:
-        return pin.getFrameJacobian(model, data, self.frame_id, LWA)
-
-    def acceleration_rhs(self, model, data, v: np.ndarray, J: np.ndarray) -> np.ndarray:
-        """The right-hand side of the contact's 6 acceleration rows J_c q̈ = rhs (J = its Jacobian)."""
+    def rows(self, model, data, v: np.ndarray, unit: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(J_c, rhs, J_cᵀ G B): the contact's 6 acceleration rows J_c q̈ = rhs, and its force variables'
+        share of the dynamics, G B (6 × n_forces) mapping the variables, in units of `unit` N, to the wrench
+        at the sole origin (world axes). Compiled (native/contacts.cpp): as numpy expressions, ~25
+        operations a sole and a seventh of the control step."""
+        J = pin.getFrameJacobian(model, data, self.frame_id, LWA)
         M = data.oMf[self.frame_id]
         drift = pin.getFrameClassicalAcceleration(model, data, self.frame_id, LWA).vector
-        rhs = -drift - self.kd * (J @ v)
-        rhs[:3] -= self.kp * (M.translation - self._anchor_position)
-        rhs[3:] -= self.kp * pin.log3(M.rotation @ self._anchor_rotation_t)
-        return rhs
-
-    def generator(self, data) -> np.ndarray:
-        """G B (6 × n_forces): the force variables -> wrench at the sole origin (world axes)."""
-        r = self.vertices @ data.oMf[self.frame_id].rotation.T  # lever arms, world axes
-        # vertex i's moment block Σ_j r_ij [e_j]× P, for every row a and vertex i in one product:
-        # (3 rows, np, k), contiguous, so that (3, np·k) is a view
-        moments = r @ self._moment_parts
-        return np.concatenate([self._force_rows, moments.reshape(3, -1)])
+        rhs, JtGB = self._rows.rows(J, drift, M.translation, M.rotation, v, unit)
+        return J, rhs, JtGB
 
     def vertex_positions(self, data) -> np.ndarray:
         M = data.oMf[self.frame_id]
@@ -84,11 +71,6 @@ class SoleContact:
     def vertex_forces(self, variables: np.ndarray) -> np.ndarray:
         """(np, 3) vertex forces, world frame, from the solver's force variables."""
         return (self.basis @ variables).reshape(-1, 3)
-
-
-def _skew(e: np.ndarray) -> np.ndarray:
-    """[e]×: the matrix of e × ·."""
-    return np.array([[0.0, -e[2], e[1]], [e[2], 0.0, -e[0]], [-e[1], e[0], 0.0]])
 
 
 def _pyramid(mu: float) -> np.ndarray:

@@ -239,10 +239,8 @@ class InverseDynamics:
         caps, cap_hi = [], []
         col = nv
         for i, (c, share) in enumerate(zip(contacts, shares)):
-            Jc = c.jacobian(model, data)
-            accel[6 * i:6 * i + 6, :nv] = Jc
-            rhs[6 * i:6 * i + 6] = c.acceleration_rhs(model, data, state.v, Jc)
-            JcT_G[:, col - nv:col - nv + c.n_forces] = Jc.T @ c.generator(data) * self.force_unit
+            accel[6 * i:6 * i + 6, :nv], rhs[6 * i:6 * i + 6], JcT_G[:, col - nv:col - nv + c.n_forces] = \
+                c.rows(model, data, state.v, self.force_unit)
             if 0.0 < share < 1.0:  # per vertex f_z <= share · weight / np
                 rows = np.zeros((len(c.vertices), n))
                 rows[:, col:col + c.n_forces] = c.normal_rows
