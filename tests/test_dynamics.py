@@ -392,3 +392,36 @@ def test_torque_limit_rows_are_in_shares_of_each_limit(talos):
         share = level.A @ x - 0.5 * (level.lb + level.ub)
         assert np.allclose(share, tau[joints] / (options.torque_margin * limits[joints]), rtol=1e-9, atol=1e-12)
         assert np.allclose(level.ub - level.lb, 2.0)
+
+
+@pytest.mark.parametrize("friction", [0.8, None])
+def test_the_compiled_contact_rows_match_the_contact_model_written_out(talos, friction):
+    """SoleContact.rows (compiled) against eq. (2) and (3) written out here with Pinocchio and numpy, at a
+    moving, bent configuration whose sole lies 5 cm and 0.7 rad from its anchor: the acceleration rows
+    J q̈ = −J̇q̇ − kd J q̇ − kp [p − p_a; log3(R R_aᵀ)], and Jᵀ G B with G's moment rows [r_i]× per vertex."""
+    from dynamimic.control.contacts import SoleContact
+
+    model, data = talos.model, talos.model.createData()
+    rng = np.random.default_rng(3)
+    q = pin.integrate(model, talos.q_reference, 0.3 * rng.standard_normal(model.nv))
+    v = rng.standard_normal(model.nv)
+    pin.computeAllTerms(model, data, q, v)
+    pin.forwardKinematics(model, data, q, v, np.zeros(model.nv))
+    pin.updateFramePlacements(model, data)
+    surface = talos.contacts[0]
+    M = data.oMf[surface.frame_id]
+    anchor = pin.SE3(pin.exp3(np.array([0.4, -0.5, 0.3])) @ M.rotation, M.translation + np.array([0.03, -0.04, 0.0]))
+    contact = SoleContact(surface, anchor, friction, kp=100.0)
+    J, rhs, JtGB = contact.rows(model, data, v, 110.0)
+
+    J_ref = pin.getFrameJacobian(model, data, surface.frame_id, LWA)
+    drift = pin.getFrameClassicalAcceleration(model, data, surface.frame_id, LWA).vector
+    error = np.r_[M.translation - anchor.translation, pin.log3(M.rotation @ anchor.rotation.T)]
+    assert np.linalg.norm(error[3:]) == pytest.approx(np.linalg.norm([0.4, -0.5, 0.3]))
+    np.testing.assert_allclose(J, J_ref, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(rhs, -drift - contact.kd * (J_ref @ v) - contact.kp * error, rtol=1e-12, atol=1e-10)
+    G = np.zeros((6, 3 * len(surface.vertices)))
+    for i, r in enumerate(surface.vertices @ M.rotation.T):
+        G[:3, 3 * i:3 * i + 3] = np.eye(3)
+        G[3:, 3 * i:3 * i + 3] = pin.skew(r)
+    np.testing.assert_allclose(JtGB, J_ref.T @ G @ contact.basis * 110.0, rtol=1e-12, atol=1e-10)
