@@ -274,6 +274,7 @@ class InverseDynamics:
         return self._bounds[key]
 
     def _task_levels(self, state: State, n: int) -> list[Level]:
+        nv = self.model.nv
         levels = []
         for _, tasks in self.stack.task_levels(state.t):
             rows = [task.rows(state.t, state) for task in tasks]
@@ -283,9 +284,9 @@ class InverseDynamics:
         # Lowest level: where the tasks leave the motion free, the robot does not accelerate. Without it
         # the least-norm tie-break would trade ‖f‖ for ‖q̈‖ and let a task-free robot sag.
         if n not in self._rest:  # constant for a number of force variables
-            rest = np.zeros((self.model.nv, n))
-            rest[:, :self.model.nv] = np.eye(self.model.nv)
-            self._rest[n] = Level.equality(rest, np.zeros(self.model.nv), "rest")
+            rest = np.zeros((nv, n))
+            rest[:, :nv] = np.eye(nv)
+            self._rest[n] = Level.equality(rest, np.zeros(nv), "rest")
         levels.append(self._rest[n])
         return levels
 

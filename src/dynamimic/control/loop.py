@@ -319,8 +319,9 @@ class Performability:
             if slip > MAX_SOLE_SLIP:
                 raise DivergenceError(t, f"at t = {t:.3f} s {frame} has slid {slip * 1e3:.0f} mm on the floor while "
                                       "in contact: the stack could not keep the motion performable")
-            if z - z0 > MAX_SOLE_LIFT:
-                raise DivergenceError(t, f"at t = {t:.3f} s {frame} is in contact {(z - z0) * 1e3:.0f} mm above the "
+            lift = z - z0
+            if lift > MAX_SOLE_LIFT:
+                raise DivergenceError(t, f"at t = {t:.3f} s {frame} is in contact {lift * 1e3:.0f} mm above the "
                                       "floor: the stack could not keep the motion performable")
         for frame, due in idyn.waiting.items():
             if t - due > MAX_LANDING_DELAY:
