@@ -193,9 +193,13 @@ def test_paper_structure_dynamics_contact_unilateral_then_conflicting_tasks():
     (lambda: Level.equality(np.ones((2, 2)), [0.0, np.nan], "posture"), "level 'posture': lb or ub contains NaN"),
     (lambda: Level.equality(np.ones((2, 2)), [0.0, np.inf], "com"), "level 'com': a row bounded by lb = \\+inf"),
 ])
-def test_bad_levels_name_the_level(make, message):
+@pytest.mark.parametrize("solver", [solve, solve_reference])
+def test_bad_levels_name_the_level(make, message, solver):
+    """The shapes are checked when a level is made, the values when a solver is given it: the compiled
+    cascade checks them itself, and the level is found and named on the way out."""
+    good = Level(np.eye(2), np.zeros(2), np.ones(2), "good")
     with pytest.raises(HqpInputError, match=message):
-        make()
+        solver([good, make()], 2)
 
 
 def test_column_mismatch_names_the_level():

@@ -39,7 +39,7 @@ import numpy as np
 import piqp
 
 from . import _cascade
-from .levels import Level, Solution, check_levels
+from .levels import Level, Solution, check_levels, number_of_variables
 
 _BIG = 1e30
 # A damped equality level of this many rows or more has its QP solved as a least-distance problem
@@ -64,21 +64,30 @@ _PIQP_SETTINGS = {"eps_abs": 1e-8, "eps_rel": 0.0, "eps_primal_inf": 1e-12, "eps
 
 def solve(levels: list[Level], n: int | None = None) -> Solution:
     """The cascade (module docstring)."""
-    n = check_levels(levels, n)
-    out = _cascade.solve(*_arguments(levels), n, True, _interior_point, *_settings())
+    n = number_of_variables(levels, n)
+    out = _checked(levels, n, _cascade.solve, *_arguments(levels), n, True, _interior_point, *_settings())
     return _solution(out)
 
 
-def solve_screened(levels: list[Level], n: int, keeps: list[np.ndarray | None],
+def solve_screened(levels: list[Level], n: int, previous: list[np.ndarray | None],
                    max_rounds: int) -> tuple[Solution, list[np.ndarray | None]]:
-    """The cascade with inequality rows screened out (WorkingSetSolver, screening.py): `keeps` gives per
-    level None (not screened) or the rows to solve with first. Returns the full hierarchy's answer and,
-    per screened level, the rows active at it (empty after a failure)."""
-    n = check_levels(levels, n)
-    out = _cascade.screened_solve(*_arguments(levels), keeps, n, max_rounds, _interior_point, *_settings())
+    """The cascade with inequality rows screened out (WorkingSetSolver, screening.py): `previous` gives
+    per level the rows active at the last solve, or None. Returns the full hierarchy's answer and, per
+    screened level (one with an inequality row), the rows active at it (empty after a failure)."""
+    out = _checked(levels, n, _cascade.screened_solve, *_arguments(levels), previous, n, max_rounds,
+                   _interior_point, *_settings())
     solution = _solution(out)
     solution.info["screening_rounds"] = out["rounds"]
     return solution, out["active"]
+
+
+def _checked(levels: list[Level], n: int, compiled, *arguments) -> dict:
+    """compiled(*arguments), which checks every level; where one fails, check_levels names it."""
+    try:
+        return compiled(*arguments)
+    except _cascade.LevelError:
+        check_levels(levels, n)
+        raise
 
 
 def _arguments(levels: list[Level]) -> tuple[list, ...]:

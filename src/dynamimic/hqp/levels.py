@@ -33,6 +33,11 @@ class Level:
     the rows' smallest singular value on the free variables, which left force bounds violated by 1e-5
     (05_09 at 5.2 s) where none need be. The answer is the same where both succeed (the slack QP's ε → 0
     limit); where the constrained solve fails, the level is solved as any other.
+
+    The shapes are checked here; the values (NaN or inf in A, NaN in the bounds, lb > ub, an impossible
+    infinite bound) when a solver is given the level, which then raises HqpInputError naming it: the
+    compiled cascade checks every level of every solve in one pass, where a check here cost the control
+    loop ~7 µs a level, ten levels a step.
     """
 
     A: np.ndarray
@@ -58,15 +63,20 @@ class Level:
         m = self.A.shape[0]
         if self.lb.shape != (m,) or self.ub.shape != (m,):
             raise HqpInputError(f"{self._label}: A has {m} rows but lb has {self.lb.size} and ub {self.ub.size}")
-        problem, row, is_equality, all_equality = _cascade.check_level(self.A, self.lb, self.ub)
+
+    def check(self) -> None:
+        """Raise HqpInputError, naming the level, where its values cannot be solved (see the class)."""
+        problem, row = _cascade.check_level(self.A, self.lb, self.ub)
         if problem:
             raise HqpInputError(f"{self._label}: {self._problem(problem, row)}")
-        # per row lb == ub (read-only), and whether all are: kept, since a level's rows never change
-        is_equality.setflags(write=False)
-        self.is_equality, self.all_equality = is_equality, all_equality
+
+    @property
+    def is_equality(self) -> np.ndarray:
+        """Per row: lb == ub."""
+        return self.lb == self.ub
 
     def _problem(self, code: int, row: int) -> str:
-        """What check_level found (native/cascade.cpp)."""
+        """What check_level found (native/cascade.cpp, level_problem)."""
         if code == 1:
             return "A contains NaN or inf"
         if code == 2:
@@ -136,11 +146,20 @@ def make_solution(levels: list[Level], x: np.ndarray, status: str = "optimal", f
 
 
 def check_levels(levels: list[Level], n: int | None) -> int:
-    if not levels and n is None:
-        raise HqpInputError("no levels and no n: the number of variables is unknown")
-    if n is None:
-        n = next((lvl.A.shape[1] for lvl in levels if lvl.rows), levels[0].A.shape[1])
+    """The number of variables, after checking every level's columns and values (HqpInputError names
+    the first level that fails)."""
+    n = number_of_variables(levels, n)
     for k, lvl in enumerate(levels):
         if lvl.A.shape[1] != n and lvl.rows:
             raise HqpInputError(f"level {k} {lvl.name!r}: A has {lvl.A.shape[1]} columns, expected {n}")
+        lvl.check()
     return n
+
+
+def number_of_variables(levels: list[Level], n: int | None) -> int:
+    """n, or where it is None the columns of the first level with rows."""
+    if n is not None:
+        return n
+    if not levels:
+        raise HqpInputError("no levels and no n: the number of variables is unknown")
+    return next((lvl.A.shape[1] for lvl in levels if lvl.rows), levels[0].A.shape[1])

@@ -28,10 +28,9 @@ class WorkingSetSolver:
         self._keep: dict[tuple[str, int], np.ndarray] = {}
 
     def solve(self, levels: list[Level], n: int) -> Solution:
-        # Only levels with inequality rows are screened (equality rows are always in).
-        keeps = [None if lvl.all_equality else self._keep.get((lvl.name, lvl.rows), lvl.is_equality) | lvl.is_equality
-                 for lvl in levels]
-        sol, active = solve_screened(levels, n, keeps, self.max_rounds)
+        # (only levels with inequality rows are screened, their equality rows always in)
+        previous = [self._keep.get((lvl.name, lvl.rows)) for lvl in levels]
+        sol, active = solve_screened(levels, n, previous, self.max_rounds)
         for lvl, rows in zip(levels, active):
             if rows is not None:
                 self._keep[(lvl.name, lvl.rows)] = rows

@@ -820,6 +820,39 @@ Result solve(const std::vector<Level>& levels, int n, const Options& opt) {
     return result;
 }
 
+// A level whose rows do not fit the hierarchy (columns, sizes) or hold NaN, inf in A, lb > ub: the
+// Python side (cascade.py) then finds and names it with levels.check_levels.
+struct LevelError : std::invalid_argument {
+    using std::invalid_argument::invalid_argument;
+};
+
+// What is wrong with one level's rows, in one pass (problem, row): problem 0 none, 1 NaN or inf in A,
+// 2 NaN in lb or ub, 3 lb > ub (in `row`), 4 lb = +inf or ub = -inf (in `row`). Every solve runs it on
+// every level (Hierarchy::check); levels.py words the problem.
+std::pair<int, int> level_problem(const double* A, Eigen::Index size, const double* l, const double* u, Eigen::Index m) {
+    // 0·a is 0 for a finite entry and NaN otherwise; Eigen's sum is vectorised (a loop testing
+    // std::isfinite per entry took 17 µs on 44×82)
+    if (size && std::isnan((Eigen::Map<const Eigen::ArrayXd>(A, size) * 0.0).sum())) return {1, 0};
+    int problem = 0, row = 0;
+    for (Eigen::Index i = 0; i < m; ++i) {
+        int found = std::isnan(l[i]) || std::isnan(u[i]) ? 2 : l[i] > u[i] ? 3
+                    : l[i] == INFINITY || u[i] == -INFINITY ? 4 : 0;
+        if (found && (problem == 0 || found < problem)) {
+            row = static_cast<int>(i);
+            problem = found;
+        }
+    }
+    return {problem, row};
+}
+
+using RowArray = py::array_t<double, py::array::c_style | py::array::forcecast>;
+
+py::tuple check_level(const RowArray& A, const RowArray& lb, const RowArray& ub) {
+    if (lb.size() != ub.size()) throw std::invalid_argument("check_level: lb and ub differ in size");
+    auto [problem, row] = level_problem(A.data(), A.size(), lb.data(), ub.data(), lb.size());
+    return py::make_tuple(problem, row);
+}
+
 using Array = py::array_t<double, py::array::c_style | py::array::forcecast>;
 using BoolArray = py::array_t<bool, py::array::c_style | py::array::forcecast>;
 
@@ -841,8 +874,9 @@ struct Hierarchy {
             throw std::invalid_argument("one entry per level is needed in every list");
         for (size_t k = 0; k < count; ++k) {
             const int m = rows(k);
-            if (As[k].ndim() != 2 || As[k].shape(0) != m || (m > 0 && As[k].shape(1) != n) || ubs[k].size() != m)
-                throw std::invalid_argument("level " + std::to_string(k) + ": A, lb and ub do not match");
+            if (As[k].ndim() != 2 || As[k].shape(0) != m || (m > 0 && As[k].shape(1) != n) || ubs[k].size() != m ||
+                level_problem(As[k].data(), As[k].size(), lbs[k].data(), ubs[k].data(), m).first)
+                throw LevelError("level " + std::to_string(k));
         }
     }
 
@@ -895,24 +929,30 @@ py::dict solve_py(const std::vector<Array>& As, const std::vector<Array>& lbs, c
     return h.outputs(solve(h.levels(std::vector<const bool*>(h.size(), nullptr)), n, opt));
 }
 
-// WorkingSetSolver's screening (screening.py says why the answer is the full hierarchy's): solve with
-// the inequality rows each screened level keeps, add back the left-out rows that the answer violates,
-// again until none is (every row after max_rounds); where that fails, the full hierarchy with the PIQP
-// fallback. Also returns `rounds` and, per screened level, the rows active at the answer (the next
-// solve's keeps; none after a failure).
+// WorkingSetSolver's screening (screening.py says why the answer is the full hierarchy's): the levels
+// with an inequality row are screened, solved first with their equality rows and the rows `previous`
+// gives (those active at the last solve; None: none); the left-out rows that the answer violates are
+// added back, again until none is (every row after max_rounds); where that fails, the full hierarchy
+// with the PIQP fallback. Also returns `rounds` and, per screened level, the rows active at the answer
+// (the next solve's `previous`; none after a failure).
 py::dict screened_solve_py(const std::vector<Array>& As, const std::vector<Array>& lbs, const std::vector<Array>& ubs,
                            const std::vector<double>& dampings, const std::vector<bool>& feasibles,
-                           const std::vector<std::optional<BoolArray>>& keeps_in, int n, int max_rounds,
+                           const std::vector<std::optional<BoolArray>>& previous, int n, int max_rounds,
                            py::object interior_point, int ldp_min_rows, std::vector<int> failing_levels,
                            int daqp_fault) {
     Hierarchy h{As, lbs, ubs, dampings, feasibles, n};
     h.check();
-    if (keeps_in.size() != h.size()) throw std::invalid_argument("one row mask (or None) per level is needed");
+    if (previous.size() != h.size()) throw std::invalid_argument("one row mask (or None) per level is needed");
     std::vector<std::vector<char>> keeps(h.size());   // per screened level, the rows solved with
     for (size_t k = 0; k < h.size(); ++k) {
-        if (!keeps_in[k]) continue;
-        if (keeps_in[k]->size() != h.rows(k)) throw std::invalid_argument("level " + std::to_string(k) + ": the row mask does not match");
-        keeps[k].assign(keeps_in[k]->data(), keeps_in[k]->data() + h.rows(k));
+        const double *lb = lbs[k].data(), *ub = ubs[k].data();
+        const int m = h.rows(k);
+        if (std::equal(lb, lb + m, ub)) continue;   // equality rows only: not screened
+        if (previous[k] && previous[k]->size() != m)
+            throw std::invalid_argument("level " + std::to_string(k) + ": the row mask does not match");
+        const bool* before = previous[k] ? previous[k]->data() : nullptr;
+        keeps[k].resize(m);
+        for (int i = 0; i < m; ++i) keeps[k][i] = lb[i] == ub[i] || (before && before[i]);
     }
     Options opt{false, interior_point, ldp_min_rows, failing_levels, static_cast<DaqpFault>(daqp_fault)};
     Result result;
@@ -973,35 +1013,6 @@ py::dict screened_solve_py(const std::vector<Array>& As, const std::vector<Array
     return out;
 }
 
-using RowArray = py::array_t<double, py::array::c_style | py::array::forcecast>;
-
-// One level's rows checked in one pass (Level.__post_init__, every level of every control step, where
-// numpy's reductions cost 25-30 µs a level): (problem, row, is_equality, all_equality). problem: 0 none,
-// 1 NaN or inf in A, 2 NaN in lb or ub, 3 lb > ub (in `row`), 4 lb = +inf or ub = -inf (in `row`).
-py::tuple check_level(const RowArray& A, const RowArray& lb, const RowArray& ub) {
-    const py::ssize_t m = lb.size();
-    // 0·a is 0 for a finite entry and NaN otherwise; Eigen's sum is vectorised (a loop testing
-    // std::isfinite per entry took 17 µs on 44×82)
-    if (std::isnan((Eigen::Map<const Eigen::ArrayXd>(A.data(), A.size()) * 0.0).sum()))
-        return py::make_tuple(1, 0, py::none(), false);
-    py::array_t<bool> eq(m);
-    bool* e = eq.mutable_data();
-    bool all_equality = true;
-    int problem = 0, row = 0;
-    const double *l = lb.data(), *u = ub.data();
-    for (py::ssize_t i = 0; i < m; ++i) {
-        e[i] = l[i] == u[i];
-        all_equality = all_equality && e[i];
-        int found = std::isnan(l[i]) || std::isnan(u[i]) ? 2 : l[i] > u[i] ? 3
-                    : l[i] == INFINITY || u[i] == -INFINITY ? 4 : 0;
-        if (found && (problem == 0 || found < problem)) {
-            row = static_cast<int>(i);
-            problem = found;
-        }
-    }
-    return py::make_tuple(problem, row, eq, all_equality);
-}
-
 // daqp's C API from the extension module that `import daqp` loaded, and a check of the struct layout.
 void bind_daqp() {
     std::string path = py::module_::import("daqp").attr("__file__").cast<std::string>();
@@ -1036,9 +1047,10 @@ PYBIND11_MODULE(_cascade, m) {
           py::arg("feasibles"), py::arg("n"), py::arg("fallback"), py::arg("interior_point"),
           py::arg("ldp_min_rows"), py::arg("failing_levels"), py::arg("daqp_fault"));
     m.def("screened_solve", &screened_solve_py, py::arg("As"), py::arg("lbs"), py::arg("ubs"), py::arg("dampings"),
-          py::arg("feasibles"), py::arg("keeps"), py::arg("n"), py::arg("max_rounds"), py::arg("interior_point"),
+          py::arg("feasibles"), py::arg("previous"), py::arg("n"), py::arg("max_rounds"), py::arg("interior_point"),
           py::arg("ldp_min_rows"), py::arg("failing_levels"), py::arg("daqp_fault"));
     m.def("check_level", &check_level, py::arg("A"), py::arg("lb"), py::arg("ub"));
+    py::register_exception<LevelError>(m, "LevelError", PyExc_ValueError);
     m.def("timing", [] { return py::dict(py::arg("daqp") = timing.daqp, py::arg("factorisations") = timing.factorisations); },
           "Seconds spent so far in daqp and in the factorisations (QR, Cholesky, reflectors).");
     m.def("reset_timing", [] { timing = Timing{}; });
