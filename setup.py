@@ -1,5 +1,5 @@
-"""Builds the compiled parts: the HQP cascade, dynamimic.hqp._cascade, and the contact rows of the control
-step, dynamimic.control._contacts (the rest of the package is in pyproject.toml).
+"""Builds the compiled parts: the HQP cascade, dynamimic.hqp._cascade, and the numerical rows of the
+control step, dynamimic.control._rows (the rest of the package is in pyproject.toml).
 
 Eigen's headers come from cmeel-eigen, pybind11 from its wheel: both are build requirements only. daqp is
 not linked: the module calls the C API of the daqp that the `daqp` package loads (native/daqp_abi.h).
@@ -21,10 +21,12 @@ def eigen_include() -> str:
                        "the build needs cmeel-eigen, a build requirement in pyproject.toml")
 
 
-def extension(name: str, source: str) -> Pybind11Extension:
+def extension(name: str, source: str, flags: tuple[str, ...] = ()) -> Pybind11Extension:
     return Pybind11Extension(name, [source], include_dirs=[eigen_include()], cxx_std=17,
-                             define_macros=[("NDEBUG", None)], extra_compile_args=["-O3", "-march=native", "-g0"])
+                             define_macros=[("NDEBUG", None)], extra_compile_args=["-O3", "-march=native", "-g0", *flags])
 
 
+# The control step's rows are written as numpy evaluates them, and are the same to the bit only where
+# the compiler does not fuse a * b + c into one multiply-add (gcc does by default where the CPU has one).
 setup(ext_modules=[extension("dynamimic.hqp._cascade", "src/dynamimic/hqp/native/cascade.cpp"),
-                   extension("dynamimic.control._contacts", "src/dynamimic/control/native/contacts.cpp")])
+                   extension("dynamimic.control._rows", "src/dynamimic/control/native/rows.cpp", ("-ffp-contract=off",))])

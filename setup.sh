@@ -7,7 +7,7 @@ cd "$(dirname "$0")"
 PY=${PYTHON:-$(command -v python3.11 || command -v python3)}
 STAMP=.venv/.dynamimic-installed
 if [ -f "$STAMP" ] && [ -z "$(find pyproject.toml setup.py src/dynamimic/*/native -newer "$STAMP" -print -quit)" ] \
-   && .venv/bin/python -c "import dynamimic.hqp._cascade, dynamimic.control._contacts" 2>/dev/null; then
+   && .venv/bin/python -c "import dynamimic.hqp._cascade, dynamimic.control._rows" 2>/dev/null; then
   exit 0
 fi
 if [ ! -x .venv/bin/python ]; then

@@ -325,6 +325,42 @@ def test_the_braking_bound_stops_a_joint_at_its_limit(speed):
         assert peak - 1.0 == pytest.approx(stop - 1.0, abs=0.01)
 
 
+def test_the_compiled_joint_limit_bounds_match_the_rule_written_out():
+    """JointLimits.bounds (compiled) against its rule in numpy: per joint the braking bounds toward both
+    limits and the velocity bounds, the position's winning where they conflict; to the bit, on joints
+    inside, at and past their limits, some too fast for the planned deceleration, and NaN let through."""
+    from dynamimic.control.inverse_dynamics import JointLimits, braking_bound
+
+    rng = np.random.default_rng(5)
+    n, a, dt = 400, 20.0, 1e-3
+    lower, upper = -rng.uniform(0.5, 2.0, n), rng.uniform(0.5, 2.0, n)
+    velocity = rng.uniform(2.0, 10.0, n)
+    q = rng.uniform(lower - 0.1, upper + 0.1, n)
+    q[:4] = lower[0], upper[1], lower[2] - 0.05, upper[3] + 0.05   # on and past a limit
+    v = rng.normal(0.0, 6.0, n)
+    # far past a limit and coming back faster than the velocity limit: the two bounds conflict
+    velocity[4:6] = 2.0
+    q[4], v[4], q[5], v[5] = lower[4] - 0.5, 3.0, upper[5] + 0.5, -3.0
+    lo, hi = JointLimits(lower, upper, velocity, a, dt).bounds(q, v)
+
+    pos_hi = braking_bound(upper - q, v, a, dt)
+    pos_lo = np.minimum(-braking_bound(q - lower, -v, a, dt), pos_hi)
+    lo_ref = np.maximum(pos_lo, (-velocity - v) / dt)
+    hi_ref = np.minimum(pos_hi, (velocity - v) / dt)
+    clash = lo_ref > hi_ref
+    lo_ref[clash], hi_ref[clash] = pos_lo[clash], pos_hi[clash]
+    assert clash.any() and (~clash).any()
+    np.testing.assert_array_equal(lo, lo_ref)
+    np.testing.assert_array_equal(hi, hi_ref)
+    ramp = a * dt   # and the bound itself, as the docstring of inverse_dynamics gives it
+    d = upper - q
+    expected = np.maximum((np.sign(d) * (np.sqrt(ramp * ramp + 2.0 * a * np.abs(d)) - ramp) - v) / dt, -a)
+    np.testing.assert_array_equal(pos_hi, expected)
+    v[7] = np.nan
+    lo, hi = JointLimits(lower, upper, velocity, a, dt).bounds(q, v)
+    assert np.isnan(lo[7]) and np.isnan(hi[7]) and np.isfinite(np.delete(lo, 7)).all()
+
+
 def test_a_posture_target_beyond_a_joint_limit_stops_at_the_limit(talos):
     """An elbow sent 0.6 rad past its limit by its posture target (ramped in over 0.8 s, so that it
     arrives fast) stops on the limit: never beyond it, within the torque limits, the physics exact."""
@@ -381,8 +417,9 @@ def test_torque_limit_rows_are_in_shares_of_each_limit(talos):
     rng = np.random.default_rng(3)
     state = idyn.update(0.0, start_configuration(talos, reference, stack), rng.normal(0.0, 0.3, talos.nv))
     idyn._update_contacts(0.0)
-    levels, n, _, dyn_A = idyn.levels(state)
-    level = next(lvl for lvl in levels if lvl.name == "torque limits")
+    step = idyn.levels(state)
+    n, dyn_A = step.n, step.dyn_A
+    level = next(lvl for lvl in step.levels if lvl.name == "torque limits")
     limits = talos.model.effortLimit[6:]
     joints = np.flatnonzero(limits > 0)
     assert level.rows == joints.size
@@ -398,7 +435,8 @@ def test_torque_limit_rows_are_in_shares_of_each_limit(talos):
 def test_the_compiled_contact_rows_match_the_contact_model_written_out(talos, friction):
     """SoleContact.rows (compiled) against eq. (2) and (3) written out here with Pinocchio and numpy, at a
     moving, bent configuration whose sole lies 5 cm and 0.7 rad from its anchor: the acceleration rows
-    J q̈ = −J̇q̇ − kd J q̇ − kp [p − p_a; log3(R R_aᵀ)], and Jᵀ G B with G's moment rows [r_i]× per vertex."""
+    J q̈ = −J̇q̇ − kd J q̇ − kp [p − p_a; log3(R R_aᵀ)], Jᵀ G B with G's moment rows [r_i]× per vertex, and
+    the vertices p + R v_i."""
     from dynamimic.control.contacts import SoleContact
 
     model, data = talos.model, talos.model.createData()
@@ -412,7 +450,7 @@ def test_the_compiled_contact_rows_match_the_contact_model_written_out(talos, fr
     M = data.oMf[surface.frame_id]
     anchor = pin.SE3(pin.exp3(np.array([0.4, -0.5, 0.3])) @ M.rotation, M.translation + np.array([0.03, -0.04, 0.0]))
     contact = SoleContact(surface, anchor, friction, kp=100.0)
-    J, rhs, JtGB = contact.rows(model, data, v, 110.0)
+    J, rhs, JtGB, vertices = contact.rows(model, data, v, 110.0)
 
     J_ref = pin.getFrameJacobian(model, data, surface.frame_id, LWA)
     drift = pin.getFrameClassicalAcceleration(model, data, surface.frame_id, LWA).vector
@@ -425,3 +463,4 @@ def test_the_compiled_contact_rows_match_the_contact_model_written_out(talos, fr
         G[:3, 3 * i:3 * i + 3] = np.eye(3)
         G[3:, 3 * i:3 * i + 3] = pin.skew(r)
     np.testing.assert_allclose(JtGB, J_ref.T @ G @ contact.basis * 110.0, rtol=1e-12, atol=1e-10)
+    np.testing.assert_allclose(vertices, surface.vertices @ M.rotation.T + M.translation, rtol=0, atol=1e-15)

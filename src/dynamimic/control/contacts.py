@@ -18,7 +18,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..robot.model import ContactSurface
-from ._contacts import SoleRows
+from ._rows import SoleRows
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
@@ -53,20 +53,16 @@ class SoleContact:
         """Number of force variables."""
         return self.per_vertex * len(self.vertices)
 
-    def rows(self, model, data, v: np.ndarray, unit: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(J_c, rhs, J_cᵀ G B): the contact's 6 acceleration rows J_c q̈ = rhs, and its force variables'
-        share of the dynamics, G B (6 × n_forces) mapping the variables, in units of `unit` N, to the wrench
-        at the sole origin (world axes). Compiled (native/contacts.cpp): as numpy expressions, ~25
-        operations a sole and a seventh of the control step."""
+    def rows(self, model, data, v: np.ndarray, unit: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(J_c, rhs, J_cᵀ G B, vertices): the contact's 6 acceleration rows J_c q̈ = rhs, its force
+        variables' share of the dynamics, G B (6 × n_forces) mapping the variables, in units of `unit` N,
+        to the wrench at the sole origin (world axes), and the (np, 3) vertex positions (world). Compiled
+        (native/rows.cpp): as numpy expressions, ~25 operations a sole and a seventh of the control step."""
         J = pin.getFrameJacobian(model, data, self.frame_id, LWA)
         M = data.oMf[self.frame_id]
         drift = pin.getFrameClassicalAcceleration(model, data, self.frame_id, LWA).vector
-        rhs, JtGB = self._rows.rows(J, drift, M.translation, M.rotation, v, unit)
-        return J, rhs, JtGB
-
-    def vertex_positions(self, data) -> np.ndarray:
-        M = data.oMf[self.frame_id]
-        return self.vertices @ M.rotation.T + M.translation
+        rhs, JtGB, vertices = self._rows.rows(J, drift, M.translation, M.rotation, v, unit)
+        return J, rhs, JtGB, vertices
 
     def vertex_forces(self, variables: np.ndarray) -> np.ndarray:
         """(np, 3) vertex forces, world frame, from the solver's force variables."""

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -19,6 +20,7 @@ from scipy.spatial import ConvexHull
 
 from ..hqp import Level, Solution, WorkingSetSolver
 from ..robot.model import ContactSurface, RobotModel
+from ._rows import JointLimits, braking_bound  # noqa: F401 (braking_bound: the bound itself, for tests)
 from .contacts import SoleContact
 from .steps import MIN_SWING
 from .stack import Stack
@@ -95,23 +97,30 @@ def shrink_sole(surface: ContactSurface, margin: float) -> ContactSurface:
     return dataclasses.replace(surface, vertices=shrunk)
 
 
-def braking_bound(distance: np.ndarray, v: np.ndarray, deceleration: float, dt: float) -> np.ndarray:
-    """The largest q̈ that leaves a joint, `distance` from its limit and moving toward it at v, able to
-    stop there braking at `deceleration` a. With the loop's step (v₁ = v + q̈ dt, then q₁ = q + v₁ dt),
-    the velocity after the step must satisfy v₁ ≤ √(2 a (distance − v₁ dt)): a discrete-time viability
-    bound (Del Prete, "Joint position and velocity bounds in discrete-time acceleration/torque control of
-    robot manipulators", RA-L 2018), which also keeps q₁ within the limit. Past the limit (distance < 0)
-    v₁ is the same speed away from it. Where that would take more than a of braking (the joint is already
-    too fast for a), the bound is −a: the joint brakes as planned, and overshoots by what a cannot stop.
+# The joint-limit level (JointLimits, native/rows.cpp). braking_bound(distance, v, a, dt) is the largest
+# q̈ that leaves a joint, `distance` from its limit and moving toward it at v, able to stop there braking
+# at `deceleration` a. With the loop's step (v₁ = v + q̈ dt, then q₁ = q + v₁ dt), the velocity after the
+# step must satisfy v₁ ≤ √(2 a (distance − v₁ dt)): a discrete-time viability bound (Del Prete, "Joint
+# position and velocity bounds in discrete-time acceleration/torque control of robot manipulators",
+# RA-L 2018), which also keeps q₁ within the limit. Past the limit (distance < 0) v₁ is the same speed
+# away from it. Where that would take more than a of braking (the joint is already too fast for a), the
+# bound is −a: the joint brakes as planned, and overshoots by what a cannot stop. JointLimits.bounds
+# gives per joint one row (two parallel rows would make a degenerate corner for the QP): the velocity
+# bound and both sides' braking bounds, the position's winning where they conflict.
+#
+# The former bound, q + v h + ½ q̈ h² within the limit over h = 50 ms, is a spring-damper at ζ = 0.71
+# once active: it overshot the limits (the jump's knee by 22 mrad) and asked for v/h of braking wherever
+# v h reached the distance (the jump's hip pitch: 42 rad/s² at 2.7 rad/s, 1.4 times its torque limit).
 
-    The former bound, q + v h + ½ q̈ h² within the limit over h = 50 ms, is a spring-damper at ζ = 0.71
-    once active: it overshot the limits (the jump's knee by 22 mrad) and asked for v/h of braking
-    wherever v h reached the distance (the jump's hip pitch: 42 rad/s² at 2.7 rad/s, 1.4 times its
-    torque limit).
-    """
-    ramp = deceleration * dt
-    v_next = np.sign(distance) * (np.sqrt(ramp * ramp + 2.0 * deceleration * np.abs(distance)) - ramp)
-    return np.maximum((v_next - v) / dt, -deceleration)
+
+class StepLevels(NamedTuple):
+    """The hierarchy of one step and what the step's answer is read with."""
+
+    levels: list[Level]
+    n: int                                    # variables: q̈, then the active contacts' force variables
+    contacts: list[SoleContact]
+    dyn_A: np.ndarray                         # [M, −Σ Jᵀ G B]: its actuated rows give τ
+    vertex_positions: dict[str, np.ndarray]   # active sole frame -> (np, 3) vertices, world
 
 
 class InverseDynamics:
@@ -139,6 +148,9 @@ class InverseDynamics:
         self._committed: set[tuple[str, float]] = set()   # lift-offs whose load ramp has begun
         self.waiting: dict[str, float] = {}   # soles whose touch-down waits -> when it was due
         self.state: State | None = None       # the last update's
+        model = self.model
+        self._joint_limits = JointLimits(model.lowerPositionLimit[7:], model.upperPositionLimit[7:],
+                                         model.velocityLimit[6:], options.limit_deceleration, options.dt)
         tau_max = self.model.effortLimit[6:]
         limited = np.flatnonzero(np.isfinite(tau_max) & (tau_max > 0))
         self._tau_scale = 1.0 / (tau_max[limited] * options.torque_margin)
@@ -211,13 +223,12 @@ class InverseDynamics:
         return depth >= READY_MARGIN
 
     # ----- levels -----
-    def levels(self, state: State) -> tuple[list[Level], int, list[SoleContact], np.ndarray]:
-        """The hierarchy of this step, its number of variables, the active contacts and the dynamics
-        rows [M, −Σ Jᵀ G B] (their actuated rows give τ)."""
+    def levels(self, state: State) -> StepLevels:
+        """The hierarchy of this step (StepLevels)."""
         nv = self.model.nv
         contacts = list(self.active.values())
         n = nv + sum(c.n_forces for c in contacts)
-        contact_levels, JcT_G = self._contact_levels(state, contacts, n)
+        contact_levels, JcT_G, positions = self._contact_levels(state, contacts, n)
         b = self.data.nle
         dyn_A = np.hstack([self.data.M, -JcT_G])  # M q̈ − Σ Jᵀ G B ρ = Sᵀτ − b
         levels = [Level.equality(dyn_A[:6], -b[:6], "dynamics")]
@@ -225,22 +236,24 @@ class InverseDynamics:
         levels += self._limit_levels(state, dyn_A, b, n)
         levels += contact_levels[2:]
         levels += self._task_levels(state, n)
-        return levels, n, contacts, dyn_A
+        return StepLevels(levels, n, contacts, dyn_A, positions)
 
     def _contact_levels(self, state: State, contacts: list[SoleContact], n: int):
-        """[contacts, contact forces] and, while a load ramps, [weight transfer]; and Σ Jᵀ G B."""
+        """[contacts, contact forces] and, while a load ramps, [weight transfer]; Σ Jᵀ G B; and the
+        contacts' vertex positions."""
         model, data, opt, nv = self.model, self.data, self.options, self.model.nv
         if not contacts:
-            return [], np.zeros((nv, 0))
+            return [], np.zeros((nv, 0)), {}
         JcT_G = np.empty((nv, n - nv))
         accel = np.zeros((6 * len(contacts), n))
         rhs = np.empty(6 * len(contacts))
+        positions = {}
         shares = [self.stack.schedule(c.surface.frame).load_share(state.t, opt.transition, self.t_end) for c in contacts]
         caps, cap_hi = [], []
         col = nv
         for i, (c, share) in enumerate(zip(contacts, shares)):
-            accel[6 * i:6 * i + 6, :nv], rhs[6 * i:6 * i + 6], JcT_G[:, col - nv:col - nv + c.n_forces] = \
-                c.rows(model, data, state.v, self.force_unit)
+            accel[6 * i:6 * i + 6, :nv], rhs[6 * i:6 * i + 6], JcT_G[:, col - nv:col - nv + c.n_forces], \
+                positions[c.surface.frame] = c.rows(model, data, state.v, self.force_unit)
             if 0.0 < share < 1.0:  # per vertex f_z <= share · weight / np
                 rows = np.zeros((len(c.vertices), n))
                 rows[:, col:col + c.n_forces] = c.normal_rows
@@ -251,7 +264,7 @@ class InverseDynamics:
         if caps:
             cap_hi = np.concatenate(cap_hi)
             levels.append(Level(np.vstack(caps), np.full(cap_hi.size, -np.inf), cap_hi, "weight transfer"))
-        return levels, JcT_G
+        return levels, JcT_G, positions
 
     def _force_bounds(self, contacts: list[SoleContact], shares: list[float], n: int) -> Level:
         """The bounds of the force variables: ρ ≥ 0 (f_z ≥ 0 without friction) for a contact that may carry
@@ -308,23 +321,12 @@ class InverseDynamics:
     def _limit_levels(self, state: State, dyn_A: np.ndarray, b: np.ndarray, n: int) -> list[Level]:
         """Joint limits, then torque limits: two levels, since their rows have different units and a
         pose whose torques cannot be held must not buy torque with joint speed."""
-        opt, model, nv = self.options, self.model, self.model.nv
+        opt, nv = self.options, self.model.nv
         levels = []
         if opt.joint_limits:
-            # One row per joint (two parallel rows would make a degenerate corner for the QP): the
-            # velocity bound and the braking bound, the position's winning where they conflict. Both
-            # sides' braking bounds in one call (upper, then lower seen as an upper bound of −q).
-            q, v, dt, nj = state.q[7:], state.v[6:], opt.dt, nv - 6
-            braking = braking_bound(np.concatenate([model.upperPositionLimit[7:] - q, q - model.lowerPositionLimit[7:]]),
-                                    np.concatenate([v, -v]), opt.limit_deceleration, dt)
-            pos_hi = braking[:nj]
-            pos_lo = np.minimum(-braking[nj:], pos_hi)
-            lower = np.maximum(pos_lo, (-model.velocityLimit[6:] - v) / dt)
-            upper = np.minimum(pos_hi, (model.velocityLimit[6:] - v) / dt)
-            clash = lower > upper
-            if clash.any():
-                lower[clash], upper[clash] = pos_lo[clash], pos_hi[clash]
+            lower, upper = self._joint_limits.bounds(state.q[7:], state.v[6:])
             if n not in self._joint_rows:
+                nj = nv - 6
                 self._joint_rows[n] = np.zeros((nj, n))
                 self._joint_rows[n][np.arange(nj), np.arange(6, nv)] = 1.0
             levels.append(Level(self._joint_rows[n], lower, upper, "joint limits"))
@@ -343,17 +345,15 @@ class InverseDynamics:
     def step(self, t: float, q: np.ndarray, v: np.ndarray) -> StepResult:
         state = self.update(t, q, v)
         self._update_contacts(t)
-        levels, n, contacts, dyn_A = self.levels(state)
-        sol = self.solver.solve(levels, n)
-        violation, worst = max(((float(w.max()), level.name) for level, w in zip(levels, sol.slacks)
+        step = self.levels(state)
+        sol = self.solver.solve(step.levels, step.n)
+        violation, worst = max(((float(w.max()), level.name) for level, w in zip(step.levels, sol.slacks)
                                 if level.name in PHYSICAL_LEVELS and w.size), default=(0.0, ""))
-        nv = self.model.nv
         x = sol.x
-        tau = dyn_A[6:] @ x + self.data.nle[6:]
-        forces, positions = {}, {}
-        col = nv
-        for c in contacts:
+        tau = step.dyn_A[6:] @ x + self.data.nle[6:]
+        forces = {}
+        col = self.model.nv
+        for c in step.contacts:
             forces[c.surface.frame] = c.vertex_forces(x[col:col + c.n_forces] * self.force_unit)
-            positions[c.surface.frame] = c.vertex_positions(self.data)
             col += c.n_forces
-        return StepResult(x[:nv].copy(), tau, forces, positions, sol, violation, worst)
+        return StepResult(x[:self.model.nv].copy(), tau, forces, step.vertex_positions, sol, violation, worst)

@@ -1,0 +1,143 @@
+// The numerical rows of a control step that numpy built in many small operations (control/contacts.py
+// and control/inverse_dynamics.py say what they are), compiled: at about a microsecond an operation,
+// those took a third of the demo's step.
+//
+// SoleRows: the rows of one sole contact. Given the sole's Jacobian J (6 × nv, world-aligned), its
+// classical acceleration drift, its placement (p, R) and the joint velocities v, `rows` returns
+//   rhs = −drift − kd J v − kp [p − p_anchor; log3(R R_anchorᵀ)]   (the acceleration rows J q̈ = rhs),
+//   Jᵀ G B · unit   (the force variables' share of the dynamics, the variables in units of `unit` N),
+//   and the vertices' positions p + R v_i (world),
+// with G B = [B_1 … B_np; [r_1]× B_1 … [r_np]× B_np], r_i = R v_i the lever arms of the vertices in world
+// axes and B_i the per-vertex generators (the friction pyramid's, or I₃).
+//
+// braking_bound and JointLimits: the joint-limit level's bounds on q̈ (inverse_dynamics.braking_bound
+// says what they are). Written as numpy evaluates them, operation for operation, and compiled without
+// contraction into fused multiply-adds (setup.py), so that the bounds are the same to the bit; min and
+// max let a NaN through, as numpy's do, for the level check to find.
+
+#include <pybind11/eigen.h>
+#include <pybind11/pybind11.h>
+
+#include <Eigen/Dense>
+#include <cmath>
+
+namespace py = pybind11;
+using Mat = Eigen::MatrixXd;
+using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+using Vec = Eigen::VectorXd;
+using Vec3 = Eigen::Vector3d;
+using Mat3 = Eigen::Matrix3d;
+
+namespace {
+
+Mat3 skew(const Vec3& e) {
+    Mat3 S;
+    S << 0.0, -e.z(), e.y(), e.z(), 0.0, -e.x(), -e.y(), e.x(), 0.0;
+    return S;
+}
+
+class SoleRows {
+  public:
+    SoleRows(const Mat& vertices, const Mat& per_vertex, const Vec3& anchor_translation, const Mat3& anchor_rotation,
+             double kp, double kd)
+        : vertices_(vertices), per_vertex_(per_vertex), anchor_p_(anchor_translation), anchor_R_(anchor_rotation),
+          kp_(kp), kd_(kd) {
+        if (vertices.cols() != 3 || per_vertex.rows() != 3)
+            throw std::invalid_argument("SoleRows: vertices must be np × 3 and the generators 3 × k");
+    }
+
+    py::tuple rows(const Eigen::Ref<const RowMat>& J, const Vec& drift, const Vec3& p, const Mat3& R,
+                   const Vec& v, double unit) const {
+        if (J.rows() != 6 || J.cols() != v.size() || drift.size() != 6)
+            throw std::invalid_argument("SoleRows.rows: J must be 6 × nv, the drift 6 and v nv");
+        Eigen::Matrix<double, 6, 1> rhs = -drift - kd_ * (J * v);
+        rhs.head<3>() -= kp_ * (p - anchor_p_);
+        const Eigen::AngleAxisd error(R * anchor_R_.transpose());   // log3: the rotation vector
+        rhs.tail<3>() -= kp_ * error.angle() * error.axis();
+        const Eigen::Index np = vertices_.rows(), k = per_vertex_.cols();
+        Mat GB(6, np * k);
+        for (Eigen::Index i = 0; i < np; ++i) {
+            const Vec3 r = R * vertices_.row(i).transpose();
+            GB.block(0, i * k, 3, k) = per_vertex_;
+            GB.block(3, i * k, 3, k) = skew(r) * per_vertex_;
+        }
+        Mat JtGB = J.transpose() * GB * unit;
+        RowMat positions = (vertices_ * R.transpose()).rowwise() + p.transpose();
+        return py::make_tuple(Vec(rhs), JtGB, positions);
+    }
+
+  private:
+    Mat vertices_, per_vertex_;
+    Vec3 anchor_p_;
+    Mat3 anchor_R_;
+    double kp_, kd_;
+};
+
+// NaN-propagating min and max (numpy's minimum and maximum).
+double nan_min(double a, double b) { return std::isnan(a) || a < b ? a : b; }
+double nan_max(double a, double b) { return std::isnan(a) || a > b ? a : b; }
+double sign(double x) { return x > 0.0 ? 1.0 : x < 0.0 ? -1.0 : x; }   // np.sign (0 and NaN kept)
+
+// The largest q̈ that leaves a joint `distance` from its limit, moving toward it at v, able to stop there
+// braking at `deceleration`, and −deceleration where it cannot.
+double braking(double distance, double v, double deceleration, double dt) {
+    const double ramp = deceleration * dt;
+    const double v_next = sign(distance) * (std::sqrt(ramp * ramp + 2.0 * deceleration * std::abs(distance)) - ramp);
+    return nan_max((v_next - v) / dt, -deceleration);
+}
+
+Vec braking_bound(const Vec& distance, const Vec& v, double deceleration, double dt) {
+    if (distance.size() != v.size()) throw std::invalid_argument("braking_bound: distance and v differ in size");
+    Vec out(v.size());
+    for (Eigen::Index i = 0; i < v.size(); ++i) out[i] = braking(distance[i], v[i], deceleration, dt);
+    return out;
+}
+
+// Per joint, one row lower <= q̈ <= upper: the velocity bound and the braking bound, the position's
+// winning where they conflict.
+class JointLimits {
+  public:
+    JointLimits(const Vec& lower, const Vec& upper, const Vec& velocity, double deceleration, double dt)
+        : lower_(lower), upper_(upper), velocity_(velocity), deceleration_(deceleration), dt_(dt) {
+        if (upper.size() != lower.size() || velocity.size() != lower.size())
+            throw std::invalid_argument("JointLimits: the limits differ in size");
+    }
+
+    py::tuple bounds(const Vec& q, const Vec& v) const {
+        const Eigen::Index n = lower_.size();
+        if (q.size() != n || v.size() != n) throw std::invalid_argument("JointLimits.bounds: q and v need one entry a joint");
+        Vec lo(n), hi(n);
+        for (Eigen::Index i = 0; i < n; ++i) {
+            const double pos_hi = braking(upper_[i] - q[i], v[i], deceleration_, dt_);
+            const double pos_lo = nan_min(-braking(q[i] - lower_[i], -v[i], deceleration_, dt_), pos_hi);
+            lo[i] = nan_max(pos_lo, (-velocity_[i] - v[i]) / dt_);
+            hi[i] = nan_min(pos_hi, (velocity_[i] - v[i]) / dt_);
+            if (lo[i] > hi[i]) {
+                lo[i] = pos_lo;
+                hi[i] = pos_hi;
+            }
+        }
+        return py::make_tuple(lo, hi);
+    }
+
+  private:
+    Vec lower_, upper_, velocity_;
+    double deceleration_, dt_;
+};
+
+}  // namespace
+
+PYBIND11_MODULE(_rows, m) {
+    m.doc() = "The numerical rows of a control step (see control/native/rows.cpp).";
+    py::class_<SoleRows>(m, "SoleRows")
+        .def(py::init<const Mat&, const Mat&, const Vec3&, const Mat3&, double, double>(), py::arg("vertices"),
+             py::arg("per_vertex"), py::arg("anchor_translation"), py::arg("anchor_rotation"), py::arg("kp"),
+             py::arg("kd"))
+        .def("rows", &SoleRows::rows, py::arg("J"), py::arg("drift"), py::arg("translation"), py::arg("rotation"),
+             py::arg("v"), py::arg("unit"));
+    m.def("braking_bound", &braking_bound, py::arg("distance"), py::arg("v"), py::arg("deceleration"), py::arg("dt"));
+    py::class_<JointLimits>(m, "JointLimits")
+        .def(py::init<const Vec&, const Vec&, const Vec&, double, double>(), py::arg("lower"), py::arg("upper"),
+             py::arg("velocity"), py::arg("deceleration"), py::arg("dt"))
+        .def("bounds", &JointLimits::bounds, py::arg("q"), py::arg("v"));
+}
