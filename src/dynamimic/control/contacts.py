@@ -36,6 +36,7 @@ class SoleContact:
         self.frame_id = surface.frame_id
         self.vertices = surface.vertices
         self.anchor = anchor
+        self.anchor_position = tuple(anchor.translation.tolist())   # (x, y, z), read at every step
         self.kp, self.kd = kp, 2.0 * np.sqrt(kp)
         per_vertex = _pyramid(friction) if friction is not None else np.eye(3)
         self.per_vertex = per_vertex.shape[1]

@@ -309,12 +309,16 @@ class InverseDynamics:
         and rebuilding the 32 × n matrix of a posture level cost more than its tasks' rows."""
         key = (tuple(map(id, tasks)), n)
         kept = self._task_matrices.get(key)
-        if kept is not None and all(J is J_kept for J, J_kept in zip(jacobians, kept[0])):
-            return kept[1], kept[2]
-        A = np.zeros((sum(J.shape[0] for J in jacobians), n))
-        A[:, :self.model.nv] = jacobians[0] if len(jacobians) == 1 else np.vstack(jacobians)
+        if kept is None:
+            name = "+".join(t.name for t in tasks)
+        else:
+            kept_jacobians, A, name = kept
+            if all(J is J_kept for J, J_kept in zip(jacobians, kept_jacobians)):
+                return A, name
+        single = len(jacobians) == 1
+        A = np.zeros((jacobians[0].shape[0] if single else sum(J.shape[0] for J in jacobians), n))
+        A[:, :self.model.nv] = jacobians[0] if single else np.vstack(jacobians)
         A.setflags(write=False)
-        name = "+".join(t.name for t in tasks)
         self._task_matrices[key] = (jacobians, A, name)
         return A, name
 
@@ -347,8 +351,12 @@ class InverseDynamics:
         self._update_contacts(t)
         step = self.levels(state)
         sol = self.solver.solve(step.levels, step.n)
-        violation, worst = max(((float(w.max()), level.name) for level, w in zip(step.levels, sol.slacks)
-                                if level.name in PHYSICAL_LEVELS and w.size), default=(0.0, ""))
+        violation, worst = 0.0, ""
+        for level, w in zip(step.levels, sol.slacks):
+            if level.name in PHYSICAL_LEVELS and w.size:
+                largest = float(w.max())
+                if largest > violation or not worst:
+                    violation, worst = largest, level.name
         x = sol.x
         tau = step.dyn_A[6:] @ x + self.data.nle[6:]
         forces = {}

@@ -273,7 +273,7 @@ def run_inverse_dynamics(robot: RobotModel, reference: ReferenceTrajectory, stac
         performable.check(t, res, idyn)
         v = v + res.a * options.dt
         q = pin.integrate(model, q, v * options.dt)
-        if not (np.all(np.isfinite(v)) and np.abs(v).max() < MAX_SPEED and q[2] > MIN_BASE_HEIGHT):
+        if not (np.abs(v).max() < MAX_SPEED and q[2] > MIN_BASE_HEIGHT):   # (False for NaN and inf too)
             raise DivergenceError(t, f"the motion diverged at t = {t:.3f} s (base height {q[2]:.2f} m, largest "
                                   f"speed {np.abs(v).max():.0f}): the stack could not keep the robot balanced")
     return Motion(np.arange(steps) * options.dt, out["q"], out["v"], out["a"], out["tau"], frames,
@@ -292,6 +292,7 @@ class Performability:
         self.names = robot.actuated_joint_names
         self.limits = np.where(limits > 0, limits, np.inf) if options.torque_limits else np.full(len(limits), np.inf)
         self.over = np.zeros(len(limits), dtype=int)   # consecutive steps over the limit, per joint
+        self.any_over = False
         self.span = max(1, int(round(TORQUE_EXCESS_SPAN / options.dt)))
         model = robot.model
         self.position_limits = (model.lowerPositionLimit[7:], model.upperPositionLimit[7:]) if options.joint_limits else None
@@ -299,8 +300,10 @@ class Performability:
     def check(self, t: float, res, idyn: InverseDynamics) -> None:
         # (cheap where nothing is wrong: the reductions pick the joint or sole only to say which)
         ratio = np.abs(res.tau) / self.limits
-        self.over = np.where(ratio > 1.0, self.over + 1, 0)
-        if self.over.max() >= self.span:
+        if ratio.max() > 1.0 or self.any_over:
+            self.over = np.where(ratio > 1.0, self.over + 1, 0)
+            self.any_over = bool(self.over.any())
+        if self.any_over and self.over.max() >= self.span:
             j = int(np.argmax(self.over))
             raise DivergenceError(t, f"at t = {t:.3f} s {self.names[j]} has needed more than its torque limit "
                                   f"for {TORQUE_EXCESS_SPAN * 1e3:.0f} ms ({res.tau[j]:.0f} N.m, {ratio[j]:.1f} times "
@@ -314,7 +317,7 @@ class Performability:
                                       "limit: the stack could not keep the motion performable")
         for frame, contact in idyn.active.items():
             x, y, z = idyn.data.oMf[contact.surface.frame_id].translation.tolist()
-            x0, y0, z0 = contact.anchor.translation.tolist()
+            x0, y0, z0 = contact.anchor_position
             slip = math.hypot(x - x0, y - y0)
             if slip > MAX_SOLE_SLIP:
                 raise DivergenceError(t, f"at t = {t:.3f} s {frame} has slid {slip * 1e3:.0f} mm on the floor while "

@@ -11,6 +11,7 @@ from . import _cascade
 # A row violated by more than this at a level's optimum is fixed at its value for the levels below; a
 # smaller violation is QP round-off on an active row, which stays an inequality (widened to hold it).
 VIOLATED_TOL = 1e-6  # relative: times (1 + |A x|)
+_FLOAT64 = np.dtype(np.float64)
 
 
 class HqpInputError(ValueError):
@@ -48,21 +49,23 @@ class Level:
     feasible: bool = False
 
     def __post_init__(self):
-        # (the inverse dynamics builds ~10 levels a step, already in this form: conversions skipped)
-        if not _is_float_array(self.A, 2):
-            self.A = np.asarray(self.A, dtype=float)
-            if self.A.ndim != 2:
-                self.A = np.atleast_2d(self.A)
-                if self.A.size == 0:
-                    self.A = self.A.reshape(0, self.A.shape[-1] if self.A.ndim == 2 else 0)
-            self.A = np.ascontiguousarray(self.A)
-        if not _is_float_array(self.lb, 1):
-            self.lb = np.asarray(self.lb, dtype=float).reshape(-1)
-        if not _is_float_array(self.ub, 1):
-            self.ub = np.asarray(self.ub, dtype=float).reshape(-1)
-        m = self.A.shape[0]
-        if self.lb.shape != (m,) or self.ub.shape != (m,):
-            raise HqpInputError(f"{self._label}: A has {m} rows but lb has {self.lb.size} and ub {self.ub.size}")
+        # (the inverse dynamics builds ~10 levels a step, already float64 arrays: conversions skipped;
+        # the compiled cascade copies a non-contiguous one itself)
+        A, lb, ub = self.A, self.lb, self.ub
+        if type(A) is not np.ndarray or A.dtype is not _FLOAT64 or A.ndim != 2:
+            A = np.asarray(A, dtype=float)
+            if A.ndim != 2:
+                A = np.atleast_2d(A)
+                if A.size == 0:
+                    A = A.reshape(0, A.shape[-1] if A.ndim == 2 else 0)
+            self.A = A
+        if type(lb) is not np.ndarray or lb.dtype is not _FLOAT64 or lb.ndim != 1:
+            self.lb = lb = np.asarray(lb, dtype=float).reshape(-1)
+        if type(ub) is not np.ndarray or ub.dtype is not _FLOAT64 or ub.ndim != 1:
+            self.ub = ub = np.asarray(ub, dtype=float).reshape(-1)
+        m = A.shape[0]
+        if lb.shape != (m,) or ub.shape != (m,):
+            raise HqpInputError(f"{self._label}: A has {m} rows but lb has {lb.size} and ub {ub.size}")
 
     def check(self) -> None:
         """Raise HqpInputError, naming the level, where its values cannot be solved (see the class)."""
@@ -92,7 +95,7 @@ class Level:
     @classmethod
     def equality(cls, A, b, name: str = "", damping: float = 0.0) -> "Level":
         b = np.asarray(b, dtype=float)
-        return cls(A, b, b.copy(), name, damping)
+        return cls(A, b, b, name, damping)   # (one array for both: no solver writes a level's bounds)
 
     @property
     def rows(self) -> int:
@@ -110,11 +113,6 @@ class Level:
         inequalities. Violations under VIOLATED_TOL·(1 + |A x|) are QP round-off on an active row.
         """
         return self.is_equality | (self.violation(x) > VIOLATED_TOL * (1.0 + np.abs(self.A @ x)))
-
-
-def _is_float_array(x, ndim: int) -> bool:
-    """x is a C-contiguous float64 array of `ndim` dimensions (what the compiled cascade reads as is)."""
-    return type(x) is np.ndarray and x.ndim == ndim and x.dtype == np.float64 and x.flags.c_contiguous
 
 
 @dataclass
