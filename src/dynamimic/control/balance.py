@@ -49,7 +49,9 @@ class BalanceTask(ComTask):
         super().__init__(name, [1, 1, 0], self._target, kp)
         self.robot, self.reference, self.schedules = robot, reference, schedules
         self.surfaces = {c.frame: c for c in robot.contacts}   # in the robot's order
-        self._centroids = {c.frame: c.vertices.mean(axis=0) for c in robot.contacts}   # sole frame
+        # the soles' centroids in their frames, homogeneous: [R | p] @ c gives one in the world
+        self._centroids = {c.frame: np.r_[c.vertices.mean(axis=0), 1.0] for c in robot.contacts}
+        self._placed: tuple[State | None, dict] = (None, {})   # (state, the soles' [R | p] at it): see _placements
         self.margin = margin
         self._state: State | None = None
         self._hulls: dict[tuple, tuple] = {}   # soles -> (placements, hull, its edges): they barely move in contact
@@ -111,8 +113,9 @@ class BalanceTask(ComTask):
         reference COM's (c, ċ, c̈) `com` and the weight shift `shift` (_weight_shift). The soles stand
         still while in contact, so the point moves only through λ and the weight shift. In scalars: numpy
         costs a microsecond an operation on these 2-vectors, and this runs at every step."""
-        data = self._state.data
-        centres = [data.oMf[c.frame_id].act(self._centroids[c.frame])[:2].tolist() for c in self.surfaces.values()]
+        placements = self._placements()
+        # (ndarray.dot: on these small arrays, @ costs 1-2 µs more a product)
+        centres = [placements[f].dot(self._centroids[f])[:2].tolist() for f in self.surfaces]
         if len(centres) == 2:  # the soles' centres, whether in contact or not: no jump at a switch
             (x0, y0), (x1, y1) = centres
             ax, ay = x1 - x0, y1 - y0
@@ -169,7 +172,7 @@ class BalanceTask(ComTask):
         """p projected `margin` inside the hull of these soles (None when it already is: the common case,
         tested on the hull's edges kept with it)."""
         hull, normals, offsets = self._support(frames)
-        if (normals @ p + offsets).max() <= 0.0:
+        if (normals.dot(p) + offsets).max() <= 0.0:
             return None
         return _project_inside(p, hull, self.margin)
 
@@ -177,14 +180,24 @@ class BalanceTask(ComTask):
         """The hull of the soles' vertices with its edges n·x + c + margin <= 0 (inside), recomputed when a
         sole has moved (its placement's entries) more than HULL_TOLERANCE from where it was: a contact's
         drift is a fraction of a millimetre."""
-        data = self._state.data
-        placements = np.array([data.oMf[self.surfaces[f].frame_id].homogeneous[:3] for f in frames])
+        placed = self._placements()
+        placements = np.array([placed[f] for f in frames])
         cached = self._hulls.get(frames)
         if cached is None or np.abs(cached[0] - placements).max() > HULL_TOLERANCE:
             points = np.vstack([self.surfaces[f].vertices @ M[:, :3].T + M[:, 3] for f, M in zip(frames, placements)])
             hull = ConvexHull(points[:, :2])
             cached = self._hulls[frames] = (placements, hull, hull.equations[:, :2].copy(), hull.equations[:, 2] + self.margin)
         return cached[1:]
+
+    def _placements(self) -> dict[str, np.ndarray]:
+        """Every sole's placement [R | p] (3 × 4, world) at this step, read from Pinocchio once: the
+        support point and the hull both need them."""
+        state, placements = self._placed
+        if state is not self._state:
+            data = self._state.data
+            placements = {f: data.oMf[c.frame_id].homogeneous[:3] for f, c in self.surfaces.items()}
+            self._placed = (self._state, placements)
+        return placements
 
 
 HULL_TOLERANCE = 5e-4  # m

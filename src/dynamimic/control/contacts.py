@@ -67,7 +67,7 @@ class SoleContact:
 
     def vertex_forces(self, variables: np.ndarray) -> np.ndarray:
         """(np, 3) vertex forces, world frame, from the solver's force variables."""
-        return (self.basis @ variables).reshape(-1, 3)
+        return self.basis.dot(variables).reshape(-1, 3)   # (ndarray.dot: @ costs ~1 µs more here)
 
 
 def _pyramid(mu: float) -> np.ndarray:

@@ -358,7 +358,7 @@ class InverseDynamics:
                 if largest > violation or not worst:
                     violation, worst = largest, level.name
         x = sol.x
-        tau = step.dyn_A[6:] @ x + self.data.nle[6:]
+        tau = step.dyn_A[6:].dot(x) + self.data.nle[6:]   # (ndarray.dot: @ costs ~1 µs more here)
         forces = {}
         col = self.model.nv
         for c in step.contacts:

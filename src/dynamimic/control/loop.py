@@ -268,7 +268,7 @@ def run_inverse_dynamics(robot: RobotModel, reference: ReferenceTrajectory, stac
             f_vertices[k, j] = f
             p = res.vertex_positions[frame]
             normal += f[:, 2].sum()
-            moment += f[:, 2] @ p[:, :2]
+            moment += f[:, 2].dot(p[:, :2])   # (ndarray.dot: @ costs ~1 µs more here)
         out["zmp"][k, :2] = moment / normal if normal > 1e-6 else idyn.data.com[0][:2]
         performable.check(t, res, idyn)
         v = v + res.a * options.dt

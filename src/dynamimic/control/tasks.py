@@ -102,7 +102,7 @@ class OperationalTask:
         x_ref, xd_ref, xdd_ref = (np.asarray(a, dtype=float) for a in self.target(t))
         M = data.oMf[self.frame_id]
         J = pin.getFrameJacobian(model, data, self.frame_id, LWA)
-        vel = J @ state.v
+        vel = J.dot(state.v)   # (ndarray.dot: on these small arrays, @ costs 1-2 µs more a product)
         drift = pin.getFrameClassicalAcceleration(model, data, self.frame_id, LWA).vector
         A = np.empty((6, model.nv))
         rhs = np.empty(6)
@@ -111,12 +111,12 @@ class OperationalTask:
         if self.mask[3:].any():
             rpy = pin.rpy.matrixToRpy(M.rotation)
             E_inv = pin.rpy.computeRpyJacobianInverse(rpy, LWA)
-            rpy_rate = E_inv @ vel[3:]
+            rpy_rate = E_inv.dot(vel[3:])
             E_dot = pin.rpy.computeRpyJacobianTimeDerivative(rpy, rpy_rate, LWA)
             error = _wrap(x_ref[3:] - rpy)
             acc = xdd_ref[3:] + self.kd * (xd_ref[3:] - rpy_rate) + self.kp * error
-            A[3:] = E_inv @ J[3:]
-            rhs[3:] = acc - E_inv @ (drift[3:] - E_dot @ rpy_rate)
+            A[3:] = E_inv.dot(J[3:])
+            rhs[3:] = acc - E_inv.dot(drift[3:] - E_dot.dot(rpy_rate))
         return A[self.mask], rhs[self.mask]
 
 
