@@ -257,6 +257,7 @@ def test_a_motion_the_robot_cannot_perform_stops_the_run(talos):
     from types import SimpleNamespace
 
     from dynamimic.control.inverse_dynamics import DynamicsOptions, InverseDynamics
+    from dynamimic.control.contacts import SoleContact
     from dynamimic.control.loop import TORQUE_EXCESS_SPAN, DivergenceError, Performability, start_configuration
 
     reference = ReferenceTrajectory(standing_reference(talos, 1.0), talos)
@@ -278,13 +279,18 @@ def test_a_motion_the_robot_cannot_perform_stops_the_run(talos):
     with pytest.raises(DivergenceError, match="leg_left_4_joint has needed more than its torque limit for 50 ms"):
         check.check(1.0, SimpleNamespace(tau=over), idyn)
     contact = idyn.active["left_sole_link"]
-    contact.anchor = pin.SE3(contact.anchor.rotation, contact.anchor.translation + np.array([0.012, 0.0, 0.0]))
+
+    def made_at(offset):   # the left sole's contact as if made `offset` from where the sole is
+        anchor = pin.SE3(contact.anchor.rotation, contact.anchor.translation + np.array(offset))
+        idyn.active["left_sole_link"] = SoleContact(contact.surface, anchor, None, contact.kp)
+
+    made_at([0.012, 0.0, 0.0])
     with pytest.raises(DivergenceError, match="left_sole_link has slid 12 mm"):
         Performability(talos, options).check(0.0, SimpleNamespace(tau=np.zeros_like(over)), idyn)
-    contact.anchor = pin.SE3(contact.anchor.rotation, contact.anchor.translation - np.array([0.012, 0.0, 0.012]))
+    made_at([0.0, 0.0, -0.012])
     with pytest.raises(DivergenceError, match="left_sole_link is in contact 12 mm above the floor"):
         Performability(talos, options).check(0.0, SimpleNamespace(tau=np.zeros_like(over)), idyn)
-    contact.anchor = pin.SE3(contact.anchor.rotation, contact.anchor.translation + np.array([0.0, 0.0, 0.012]))
+    idyn.active["left_sole_link"] = contact
     idyn.waiting["right_sole_link"] = 0.3
     Performability(talos, options).check(0.5, SimpleNamespace(tau=np.zeros_like(over)), idyn)
     with pytest.raises(DivergenceError, match="right_sole_link, due to land at 0.300 s, has not reached the floor"):

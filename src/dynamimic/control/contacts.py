@@ -35,7 +35,7 @@ class SoleContact:
         self.surface = surface
         self.frame_id = surface.frame_id
         self.vertices = surface.vertices
-        self.anchor = anchor
+        self._anchor = anchor
         self.anchor_position = tuple(anchor.translation.tolist())   # (x, y, z), read at every step
         self.kp, self.kd = kp, 2.0 * np.sqrt(kp)
         per_vertex = _pyramid(friction) if friction is not None else np.eye(3)
@@ -48,6 +48,11 @@ class SoleContact:
         self.lower = np.zeros(self.n_forces) if friction is not None else np.tile([-np.inf, -np.inf, 0.0], nv)
         # per vertex: the row giving f_z from the variables
         self.normal_rows = np.kron(np.eye(nv), per_vertex[2])
+
+    @property
+    def anchor(self) -> pin.SE3:
+        """Where the sole is held; fixed (the compiled rows keep it): a contact made elsewhere is a new one."""
+        return self._anchor
 
     @property
     def n_forces(self) -> int:
