@@ -228,9 +228,10 @@ class InverseDynamics:
         nv = self.model.nv
         contacts = list(self.active.values())
         n = nv + sum(c.n_forces for c in contacts)
-        contact_levels, JcT_G, positions = self._contact_levels(state, contacts, n)
+        dyn_A = np.empty((nv, n))   # M q̈ − Σ Jᵀ G B ρ = Sᵀτ − b; _contact_levels fills the force columns
+        dyn_A[:, :nv] = self.data.M
+        contact_levels, positions = self._contact_levels(state, contacts, dyn_A)
         b = self.data.nle
-        dyn_A = np.hstack([self.data.M, -JcT_G])  # M q̈ − Σ Jᵀ G B ρ = Sᵀτ − b
         levels = [Level.equality(dyn_A[:6], -b[:6], "dynamics")]
         levels += contact_levels[:2]
         levels += self._limit_levels(state, dyn_A, b, n)
@@ -238,13 +239,13 @@ class InverseDynamics:
         levels += self._task_levels(state, n)
         return StepLevels(levels, n, contacts, dyn_A, positions)
 
-    def _contact_levels(self, state: State, contacts: list[SoleContact], n: int):
-        """[contacts, contact forces] and, while a load ramps, [weight transfer]; Σ Jᵀ G B; and the
-        contacts' vertex positions."""
+    def _contact_levels(self, state: State, contacts: list[SoleContact], dyn_A: np.ndarray):
+        """[contacts, contact forces] and, while a load ramps, [weight transfer]; and the contacts' vertex
+        positions. Fills the force columns of the dynamics rows dyn_A with −Σ Jᵀ G B."""
         model, data, opt, nv = self.model, self.data, self.options, self.model.nv
         if not contacts:
-            return [], np.zeros((nv, 0)), {}
-        JcT_G = np.empty((nv, n - nv))
+            return [], {}
+        n = dyn_A.shape[1]
         accel = np.zeros((6 * len(contacts), n))
         rhs = np.empty(6 * len(contacts))
         positions = {}
@@ -252,8 +253,9 @@ class InverseDynamics:
         caps, cap_hi = [], []
         col = nv
         for i, (c, share) in enumerate(zip(contacts, shares)):
-            accel[6 * i:6 * i + 6, :nv], rhs[6 * i:6 * i + 6], JcT_G[:, col - nv:col - nv + c.n_forces], \
-                positions[c.surface.frame] = c.rows(model, data, state.v, self.force_unit)
+            accel[6 * i:6 * i + 6, :nv], rhs[6 * i:6 * i + 6], JtGB, positions[c.surface.frame] = \
+                c.rows(model, data, state.v, self.force_unit)
+            np.negative(JtGB, out=dyn_A[:, col:col + c.n_forces])
             if 0.0 < share < 1.0:  # per vertex f_z <= share · weight / np
                 rows = np.zeros((len(c.vertices), n))
                 rows[:, col:col + c.n_forces] = c.normal_rows
@@ -264,7 +266,7 @@ class InverseDynamics:
         if caps:
             cap_hi = np.concatenate(cap_hi)
             levels.append(Level(np.vstack(caps), np.full(cap_hi.size, -np.inf), cap_hi, "weight transfer"))
-        return levels, JcT_G, positions
+        return levels, positions
 
     def _force_bounds(self, contacts: list[SoleContact], shares: list[float], n: int) -> Level:
         """The bounds of the force variables: ρ ≥ 0 (f_z ≥ 0 without friction) for a contact that may carry

@@ -46,10 +46,13 @@ class SoleRows {
             throw std::invalid_argument("SoleRows: vertices must be np × 3 and the generators 3 × k");
     }
 
-    py::tuple rows(const Eigen::Ref<const RowMat>& J, const Vec& drift, const Vec3& p, const Mat3& R,
-                   const Vec& v, double unit) const {
-        if (J.rows() != 6 || J.cols() != v.size() || drift.size() != 6)
+    // (J as Pinocchio gives it, column-major, and the vectors by reference: pybind11's conversions cost
+    // more than the products. J is copied row-major here, which keeps the products' rounding as it was.)
+    py::tuple rows(const Eigen::Ref<const Mat>& J_in, const Eigen::Ref<const Vec>& drift, const Vec3& p, const Mat3& R,
+                   const Eigen::Ref<const Vec>& v, double unit) const {
+        if (J_in.rows() != 6 || J_in.cols() != v.size() || drift.size() != 6)
             throw std::invalid_argument("SoleRows.rows: J must be 6 × nv, the drift 6 and v nv");
+        const RowMat J = J_in;
         Eigen::Matrix<double, 6, 1> rhs = -drift - kd_ * (J * v);
         rhs.head<3>() -= kp_ * (p - anchor_p_);
         const Eigen::AngleAxisd error(R * anchor_R_.transpose());   // log3: the rotation vector
