@@ -331,6 +331,27 @@ def test_the_braking_bound_stops_a_joint_at_its_limit(speed):
         assert peak - 1.0 == pytest.approx(stop - 1.0, abs=0.01)
 
 
+def test_the_update_leaves_the_drift_accelerations_of_a_zero_joint_acceleration(talos):
+    """InverseDynamics.update calls computeAllTerms alone: the frames' classical accelerations it leaves
+    (the drifts J̇ q̇ of the contact and task rows) are those of forwardKinematics(q, v, 0), to the bit."""
+    from dynamimic.control.inverse_dynamics import DynamicsOptions, InverseDynamics
+
+    reference = ReferenceTrajectory(standing_reference(talos, 1.0), talos)
+    idyn = InverseDynamics(talos, default_stack(talos, reference), DynamicsOptions(), 1.0)
+    rng = np.random.default_rng(11)
+    q = pin.integrate(talos.model, talos.q_reference, 0.3 * rng.standard_normal(talos.nv))
+    v = rng.standard_normal(talos.nv)
+    idyn.update(0.0, q, v)
+    model, data = talos.model, talos.model.createData()
+    pin.forwardKinematics(model, data, q, v, np.zeros(talos.nv))
+    pin.updateFramePlacements(model, data)
+    for surface in talos.contacts:
+        expected = pin.getFrameClassicalAcceleration(model, data, surface.frame_id, LWA).vector
+        got = pin.getFrameClassicalAcceleration(model, idyn.data, surface.frame_id, LWA).vector
+        assert np.linalg.norm(expected) > 1.0
+        np.testing.assert_array_equal(got, expected)
+
+
 def test_the_compiled_joint_limit_bounds_match_the_rule_written_out():
     """JointLimits.bounds (compiled) against its rule in numpy: per joint the braking bounds toward both
     limits and the velocity bounds, the position's winning where they conflict; to the bit, on joints

@@ -140,7 +140,6 @@ class InverseDynamics:
         # shrink to ~1e-2, which made the QPs of the task levels ill-conditioned.
         self.force_unit = self.weight / sum(len(c.vertices) for c in robot.contacts)
         nv = self.model.nv
-        self._zero = np.zeros(nv)
         self._rest: dict[int, Level] = {}
         self._task_matrices: dict[tuple, tuple] = {}   # see _task_matrix
         self._bounds: dict[tuple, Level] = {}    # active contacts -> their force bounds (_force_bounds)
@@ -160,8 +159,9 @@ class InverseDynamics:
     def update(self, t: float, q: np.ndarray, v: np.ndarray) -> State:
         """Fill the Pinocchio data: M (crba), b (nonLinearEffects), Jacobians, placements, drifts."""
         model, data = self.model, self.data
+        # (computeAllTerms leaves data.a at the accelerations for q̈ = 0, what forwardKinematics(q, v, 0)
+        # gives, to the bit: the classical accelerations of the frames are then the drifts J̇ q̇)
         pin.computeAllTerms(model, data, q, v)
-        pin.forwardKinematics(model, data, q, v, self._zero)  # a = 0: classical accelerations are J̇ q̇
         pin.updateFramePlacements(model, data)
         pin.centerOfMass(model, data, pin.KinematicLevel.ACCELERATION)  # c, ċ, c̈ drift from the kinematics above
         self.state = State(t, q, v, model, data)
