@@ -384,6 +384,19 @@ class Nullspace {
     mutable std::optional<Mat> basis_;
 };
 
+// The columns [first, end) outside which every row of A is zero.
+std::pair<Eigen::Index, Eigen::Index> nonzero_columns(const Eigen::Ref<const RowMat>& A) {
+    Eigen::Index first = A.cols(), end = 0;
+    for (Eigen::Index i = 0; i < A.rows(); ++i) {
+        Eigen::Index j = 0, k = A.cols();
+        while (j < first && A(i, j) == 0.0) ++j;
+        while (k > end && A(i, k - 1) == 0.0) --k;
+        first = std::min(first, j);
+        end = std::max(end, k);
+    }
+    return {first, std::max(first, end)};
+}
+
 // ---------------------------------------------------------------------------------------------------
 // The solution set so far
 
@@ -395,7 +408,14 @@ class Subspace {
     bool has_held() const { return Ain.rows() > 0; }
 
     // A Z: the rows as functions of z.
-    Mat on_free(const Eigen::Ref<const RowMat>& A) const { return identity_ ? Mat(A) : Mat(A * Z_); }
+    // (over the columns where A has a non-zero: task rows act on q̈ only, force bounds on ρ only, and the
+    // product skips the rows of Z that zeros would multiply; the same sums, term for term)
+    Mat on_free(const Eigen::Ref<const RowMat>& A) const {
+        if (identity_) return Mat(A);
+        const auto [first, end] = nonzero_columns(A);
+        if (first == 0 && end == A.cols()) return A * Z_;
+        return A.middleCols(first, end - first) * Z_.middleRows(first, end - first);
+    }
     Vec along(const Vec& z) const { return identity_ ? z : Vec(Z_ * z); }   // Z z
     Vec point(const Vec& z) const { return x0 + along(z); }
     Vec Zt(const Vec& x) const { return identity_ ? x : Vec(Z_.transpose() * x); }
