@@ -409,7 +409,8 @@ class Subspace {
 
     // A Z: the rows as functions of z.
     // (over the columns where A has a non-zero: task rows act on q̈ only, force bounds on ρ only, and the
-    // product skips the rows of Z that zeros would multiply; the same sums, term for term)
+    // product skips the rows of Z that zeros would multiply; the same terms, their round-off summed in
+    // another order: 05_02's captured answers moved by 1e-9 relative, the solves took 5 % less)
     Mat on_free(const Eigen::Ref<const RowMat>& A) const {
         if (identity_) return Mat(A);
         const auto [first, end] = nonzero_columns(A);
