@@ -47,7 +47,7 @@ def faded(offset: Trajectory, window: Window, ramp: float) -> Trajectory:
 
     def trajectory(t):
         x, xd, xdd = offset(t)
-        e, ed, edd = (np.asarray(v, dtype=float).reshape(-1)[0] for v in env(t))
+        e, ed, edd = (float(v[0]) if isinstance(v, np.ndarray) else float(v) for v in env(t))
         return x * e, xd * e + x * ed, xdd * e + 2 * xd * ed + x * edd
 
     return trajectory
@@ -57,13 +57,10 @@ def scatter(axes: Sequence[str], trajectory: Trajectory) -> Trajectory:
     """A trajectory on some of the six axes, written into a 6-vector (zeros elsewhere)."""
     rows = [AXES.index(a) for a in axes]
 
-    def full(t):
-        out = []
-        for part in trajectory(t):
-            v = np.zeros(6)
-            v[rows] = part
-            out.append(v)
-        return tuple(out)
+    def full(t):   # (one array for the three: a microsecond a numpy call, at every control step)
+        out = np.zeros((3, 6))
+        out[:, rows] = trajectory(t)
+        return out[0], out[1], out[2]
 
     return full
 
