@@ -150,7 +150,7 @@ class InverseDynamics:
         model = self.model
         self._joint_limits = JointLimits(model.lowerPositionLimit[7:], model.upperPositionLimit[7:],
                                          model.velocityLimit[6:], options.limit_deceleration, options.dt)
-        tau_max = self.model.effortLimit[6:]
+        tau_max = model.effortLimit[6:]
         limited = np.flatnonzero(np.isfinite(tau_max) & (tau_max > 0))
         self._tau_scale = 1.0 / (tau_max[limited] * options.torque_margin)
         self._torque_rows = contiguous_index(6 + limited) if limited.size else None   # rows of dyn_A

@@ -59,13 +59,14 @@ class SoleRows {
         rhs.tail<3>() -= kp_ * error.angle() * error.axis();
         const Eigen::Index np = vertices_.rows(), k = per_vertex_.cols();
         Mat GB(6, np * k);
+        RowMat positions(np, 3);
         for (Eigen::Index i = 0; i < np; ++i) {
             const Vec3 r = R * vertices_.row(i).transpose();
             GB.block(0, i * k, 3, k) = per_vertex_;
             GB.block(3, i * k, 3, k) = skew(r) * per_vertex_;
+            positions.row(i) = (p + r).transpose();
         }
         Mat JtGB = J.transpose() * GB * unit;
-        RowMat positions = (vertices_ * R.transpose()).rowwise() + p.transpose();
         return py::make_tuple(Vec(rhs), JtGB, positions);
     }
 
