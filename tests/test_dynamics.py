@@ -459,12 +459,13 @@ def test_torque_limit_rows_are_in_shares_of_each_limit(talos):
 
 
 @pytest.mark.parametrize("friction", [0.8, None])
-def test_the_compiled_contact_rows_match_the_contact_model_written_out(talos, friction):
-    """SoleContact.rows (compiled) against eq. (2) and (3) written out here with Pinocchio and numpy, at a
-    moving, bent configuration whose sole lies 5 cm and 0.7 rad from its anchor: the acceleration rows
-    J q̈ = −J̇q̇ − kd J q̇ − kp [p − p_a; log3(R R_aᵀ)], Jᵀ G B with G's moment rows [r_i]× per vertex, and
-    the vertices p + R v_i."""
+def test_the_compiled_physical_rows_match_the_model_written_out(talos, friction):
+    """PhysicalRows (compiled) against eq. (1)-(3) written out here with Pinocchio and numpy, for two soles
+    at a moving, bent configuration, the first 5 cm and 0.7 rad from its anchor: the dynamics' rows
+    [M, −Σ Jᵀ G B · unit], the contacts' J q̈ = −J̇q̇ − kd J q̇ − kp [p − p_a; log3(R R_aᵀ)], G's moment
+    rows [r_i]× per vertex, the torque rows in shares of each limit, and the vertices p + R v_i."""
     from dynamimic.control.contacts import SoleContact
+    from dynamimic.control.inverse_dynamics import PhysicalRows
 
     model, data = talos.model, talos.model.createData()
     rng = np.random.default_rng(3)
@@ -473,21 +474,38 @@ def test_the_compiled_contact_rows_match_the_contact_model_written_out(talos, fr
     pin.computeAllTerms(model, data, q, v)
     pin.forwardKinematics(model, data, q, v, np.zeros(model.nv))
     pin.updateFramePlacements(model, data)
-    surface = talos.contacts[0]
-    M = data.oMf[surface.frame_id]
-    anchor = pin.SE3(pin.exp3(np.array([0.4, -0.5, 0.3])) @ M.rotation, M.translation + np.array([0.03, -0.04, 0.0]))
-    contact = SoleContact(surface, anchor, friction, kp=100.0)
-    J, rhs, JtGB, vertices = contact.rows(model, data, v, 110.0)
+    contacts = []
+    for k, surface in enumerate(talos.contacts):
+        M = data.oMf[surface.frame_id]
+        anchor = M if k else pin.SE3(pin.exp3(np.array([0.4, -0.5, 0.3])) @ M.rotation,
+                                     M.translation + np.array([0.03, -0.04, 0.0]))
+        contacts.append(SoleContact(surface, anchor, friction, kp=100.0))
+    torque_rows = [6, 9, 20, model.nv - 1]
+    scale = rng.uniform(0.01, 0.1, len(torque_rows))
+    rows = PhysicalRows([c.sole_rows for c in contacts], model.nv, 110.0, torque_rows, scale)
+    J, drift, p, R = zip(*(c.frame_terms(model, data) for c in contacts))
+    dyn_A, contact_A, rhs, torque_A, torque_lo, torque_hi, vertices = rows.rows(data.M, data.nle, v, J, drift, p, R)
 
-    J_ref = pin.getFrameJacobian(model, data, surface.frame_id, LWA)
-    drift = pin.getFrameClassicalAcceleration(model, data, surface.frame_id, LWA).vector
-    error = np.r_[M.translation - anchor.translation, pin.log3(M.rotation @ anchor.rotation.T)]
-    assert np.linalg.norm(error[3:]) == pytest.approx(np.linalg.norm([0.4, -0.5, 0.3]))
-    np.testing.assert_allclose(J, J_ref, rtol=0, atol=1e-14)
-    np.testing.assert_allclose(rhs, -drift - contact.kd * (J_ref @ v) - contact.kp * error, rtol=1e-12, atol=1e-10)
-    G = np.zeros((6, 3 * len(surface.vertices)))
-    for i, r in enumerate(surface.vertices @ M.rotation.T):
-        G[:3, 3 * i:3 * i + 3] = np.eye(3)
-        G[3:, 3 * i:3 * i + 3] = pin.skew(r)
-    np.testing.assert_allclose(JtGB, J_ref.T @ G @ contact.basis * 110.0, rtol=1e-12, atol=1e-10)
-    np.testing.assert_allclose(vertices, surface.vertices @ M.rotation.T + M.translation, rtol=0, atol=1e-15)
+    n = model.nv + sum(c.n_forces for c in contacts)
+    assert rows.variables == n and dyn_A.shape == (model.nv, n) and contact_A.shape == (12, n)
+    np.testing.assert_array_equal(dyn_A[:, :model.nv], data.M)
+    np.testing.assert_array_equal(contact_A[:, model.nv:], 0.0)
+    col = model.nv
+    for k, c in enumerate(contacts):
+        M = data.oMf[c.frame_id]
+        J_ref = pin.getFrameJacobian(model, data, c.frame_id, LWA)
+        acc = pin.getFrameClassicalAcceleration(model, data, c.frame_id, LWA).vector
+        error = np.r_[M.translation - c.anchor.translation, pin.log3(M.rotation @ c.anchor.rotation.T)]
+        assert np.linalg.norm(error[3:]) == pytest.approx(0.0 if k else np.linalg.norm([0.4, -0.5, 0.3]))
+        np.testing.assert_allclose(contact_A[6 * k:6 * k + 6, :model.nv], J_ref, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(rhs[6 * k:6 * k + 6], -acc - c.kd * (J_ref @ v) - c.kp * error, rtol=1e-12, atol=1e-10)
+        G = np.zeros((6, 3 * len(c.vertices)))
+        for i, r in enumerate(c.vertices @ M.rotation.T):
+            G[:3, 3 * i:3 * i + 3] = np.eye(3)
+            G[3:, 3 * i:3 * i + 3] = pin.skew(r)
+        np.testing.assert_allclose(dyn_A[:, col:col + c.n_forces], -J_ref.T @ G @ c.basis * 110.0, rtol=1e-12, atol=1e-10)
+        np.testing.assert_allclose(vertices[k], c.vertices @ M.rotation.T + M.translation, rtol=0, atol=1e-15)
+        col += c.n_forces
+    np.testing.assert_allclose(torque_A, dyn_A[torque_rows] * scale[:, None], rtol=1e-15, atol=0)
+    np.testing.assert_allclose(torque_lo, -1.0 - data.nle[torque_rows] * scale, rtol=1e-15, atol=1e-15)
+    np.testing.assert_allclose(torque_hi, 1.0 - data.nle[torque_rows] * scale, rtol=1e-15, atol=1e-15)

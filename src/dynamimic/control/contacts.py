@@ -43,7 +43,7 @@ class SoleContact:
         nv = len(self.vertices)
         # B (3np × n_forces): the solver's force variables -> vertex forces
         self.basis = np.kron(np.eye(nv), per_vertex)
-        self._rows = SoleRows(self.vertices, per_vertex, anchor.translation, anchor.rotation, self.kp, self.kd)
+        self.sole_rows = SoleRows(self.vertices, per_vertex, anchor.translation, anchor.rotation, self.kp, self.kd)
         # lower bounds of the variables: ρ >= 0, or f_z >= 0 with f_x, f_y free
         self.lower = np.zeros(self.n_forces) if friction is not None else np.tile([-np.inf, -np.inf, 0.0], nv)
         # per vertex: the row giving f_z from the variables
@@ -59,16 +59,14 @@ class SoleContact:
         """Number of force variables."""
         return self.per_vertex * len(self.vertices)
 
-    def rows(self, model, data, v: np.ndarray, unit: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(J_c, rhs, J_cᵀ G B, vertices): the contact's 6 acceleration rows J_c q̈ = rhs, its force
-        variables' share of the dynamics, G B (6 × n_forces) mapping the variables, in units of `unit` N,
-        to the wrench at the sole origin (world axes), and the (np, 3) vertex positions (world). Compiled
-        (native/rows.cpp): as numpy expressions, ~25 operations a sole and a seventh of the control step."""
+    def frame_terms(self, model, data) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(J_c, J̇_c q̇, p, R) of the sole at the state in `data`: its Jacobian (6 × nv) and classical
+        acceleration drift, world-aligned, and its placement. The contact's rows, eq. (2) and (3), are
+        built from them by the compiled `sole_rows` (inverse_dynamics.PhysicalRows)."""
         J = pin.getFrameJacobian(model, data, self.frame_id, LWA)
         M = data.oMf[self.frame_id]
         drift = pin.getFrameClassicalAcceleration(model, data, self.frame_id, LWA).vector
-        rhs, JtGB, vertices = self._rows.rows(J, drift, M.translation, M.rotation, v, unit)
-        return J, rhs, JtGB, vertices
+        return J, drift, M.translation, M.rotation
 
     def vertex_forces(self, variables: np.ndarray) -> np.ndarray:
         """(np, 3) vertex forces, world frame, from the solver's force variables."""

@@ -20,11 +20,11 @@ from scipy.spatial import ConvexHull
 
 from ..hqp import Level, Solution, WorkingSetSolver
 from ..robot.model import ContactSurface, RobotModel
-from ._rows import JointLimits, braking_bound  # noqa: F401 (braking_bound: the bound itself, for tests)
+from ._rows import JointLimits, PhysicalRows, braking_bound  # noqa: F401 (braking_bound: the bound itself, for tests)
 from .contacts import SoleContact
 from .steps import MIN_SWING
 from .stack import Stack
-from .tasks import State, contiguous_index
+from .tasks import State
 
 GRAVITY = 9.81
 
@@ -151,9 +151,14 @@ class InverseDynamics:
         self._joint_limits = JointLimits(model.lowerPositionLimit[7:], model.upperPositionLimit[7:],
                                          model.velocityLimit[6:], options.limit_deceleration, options.dt)
         tau_max = model.effortLimit[6:]
-        limited = np.flatnonzero(np.isfinite(tau_max) & (tau_max > 0))
+        limited = np.flatnonzero(np.isfinite(tau_max) & (tau_max > 0)) if options.torque_limits else np.zeros(0, int)
+        # In shares of each limit: where the joint-limit level above leaves the limits no feasible point,
+        # the least-squares compromise then spreads the excess in proportion to the limits. In N·m it
+        # put it on the weakest joints (05_09 at 5.0 s: a 22 N·m shoulder at 3.7 times its limit,
+        # 1.4 times for the worst joint in shares).
+        self._torque_rows = (6 + limited).tolist()   # rows of the dynamics
         self._tau_scale = 1.0 / (tau_max[limited] * options.torque_margin)
-        self._torque_rows = contiguous_index(6 + limited) if limited.size else None   # rows of dyn_A
+        self._physical: tuple[tuple, PhysicalRows] | None = None   # see _physical_rows
 
     # ----- state -----
     def update(self, t: float, q: np.ndarray, v: np.ndarray) -> State:
@@ -225,48 +230,51 @@ class InverseDynamics:
     # ----- levels -----
     def levels(self, state: State) -> StepLevels:
         """The hierarchy of this step (StepLevels)."""
-        nv = self.model.nv
+        model, data = self.model, self.data
         contacts = list(self.active.values())
-        n = nv + sum(c.n_forces for c in contacts)
-        dyn_A = np.empty((nv, n))   # M q̈ − Σ Jᵀ G B ρ = Sᵀτ − b; _contact_levels fills the force columns
-        dyn_A[:, :nv] = self.data.M
-        contact_levels, positions = self._contact_levels(state, contacts, dyn_A)
-        b = self.data.nle
+        physical = self._physical_rows(contacts)
+        frames = [c.frame_terms(model, data) for c in contacts]
+        J, drift, p, R = zip(*frames) if frames else ((), (), (), ())
+        dyn_A, contact_A, contact_rhs, torque_A, torque_lo, torque_hi, positions = physical.rows(
+            data.M, data.nle, state.v, J, drift, p, R)
+        n, b = physical.variables, data.nle
         levels = [Level.equality(dyn_A[:6], -b[:6], "dynamics")]
-        levels += contact_levels[:2]
-        levels += self._limit_levels(state, dyn_A, b, n)
-        levels += contact_levels[2:]
+        shares = [self.stack.schedule(c.surface.frame).load_share(state.t, self.options.transition, self.t_end)
+                  for c in contacts]
+        if contacts:
+            levels += [Level.equality(contact_A, contact_rhs, "contacts"), self._force_bounds(contacts, shares, n)]
+        if self.options.joint_limits:
+            levels.append(self._joint_limit_level(state, n))
+        if torque_A.shape[0]:
+            levels.append(Level(torque_A, torque_lo, torque_hi, "torque limits"))
+        if any(0.0 < share < 1.0 for share in shares):
+            levels.append(self._weight_transfer(contacts, shares, n))
         levels += self._task_levels(state, n)
-        return StepLevels(levels, n, contacts, dyn_A, positions)
+        return StepLevels(levels, n, contacts, dyn_A, {c.surface.frame: x for c, x in zip(contacts, positions)})
 
-    def _contact_levels(self, state: State, contacts: list[SoleContact], dyn_A: np.ndarray):
-        """[contacts, contact forces] and, while a load ramps, [weight transfer]; and the contacts' vertex
-        positions. Fills the force columns of the dynamics rows dyn_A with −Σ Jᵀ G B."""
-        model, data, opt, nv = self.model, self.data, self.options, self.model.nv
-        if not contacts:
-            return [], {}
-        n = dyn_A.shape[1]
-        accel = np.zeros((6 * len(contacts), n))
-        rhs = np.empty(6 * len(contacts))
-        positions = {}
-        shares = [self.stack.schedule(c.surface.frame).load_share(state.t, opt.transition, self.t_end) for c in contacts]
+    def _physical_rows(self, contacts: list[SoleContact]) -> PhysicalRows:
+        """The compiled rows of the dynamics, the contacts and the torque limits for these soles in contact
+        (native/rows.cpp), kept while they stay the same."""
+        key = tuple(contacts)
+        if self._physical is None or self._physical[0] != key:
+            rows = PhysicalRows([c.sole_rows for c in contacts], self.model.nv, self.force_unit, self._torque_rows,
+                                self._tau_scale)
+            self._physical = (key, rows)
+        return self._physical[1]
+
+    def _weight_transfer(self, contacts: list[SoleContact], shares: list[float], n: int) -> Level:
+        """While a sole's load ramps in or out: per vertex f_z <= share · weight / np."""
         caps, cap_hi = [], []
-        col = nv
-        for i, (c, share) in enumerate(zip(contacts, shares)):
-            accel[6 * i:6 * i + 6, :nv], rhs[6 * i:6 * i + 6], JtGB, positions[c.surface.frame] = \
-                c.rows(model, data, state.v, self.force_unit)
-            np.negative(JtGB, out=dyn_A[:, col:col + c.n_forces])
-            if 0.0 < share < 1.0:  # per vertex f_z <= share · weight / np
+        col = self.model.nv
+        for c, share in zip(contacts, shares):
+            if 0.0 < share < 1.0:
                 rows = np.zeros((len(c.vertices), n))
                 rows[:, col:col + c.n_forces] = c.normal_rows
                 caps.append(rows)
                 cap_hi.append(np.full(len(c.vertices), share * self.weight / len(c.vertices) / self.force_unit))
             col += c.n_forces
-        levels = [Level.equality(accel, rhs, "contacts"), self._force_bounds(contacts, shares, n)]
-        if caps:
-            cap_hi = np.concatenate(cap_hi)
-            levels.append(Level(np.vstack(caps), np.full(cap_hi.size, -np.inf), cap_hi, "weight transfer"))
-        return levels, positions
+        cap_hi = np.concatenate(cap_hi)
+        return Level(np.vstack(caps), np.full(cap_hi.size, -np.inf), cap_hi, "weight transfer")
 
     def _force_bounds(self, contacts: list[SoleContact], shares: list[float], n: int) -> Level:
         """The bounds of the force variables: ρ ≥ 0 (f_z ≥ 0 without friction) for a contact that may carry
@@ -324,28 +332,16 @@ class InverseDynamics:
         self._task_matrices[key] = (jacobians, A, name)
         return A, name
 
-    def _limit_levels(self, state: State, dyn_A: np.ndarray, b: np.ndarray, n: int) -> list[Level]:
-        """Joint limits, then torque limits: two levels, since their rows have different units and a
-        pose whose torques cannot be held must not buy torque with joint speed."""
-        opt, nv = self.options, self.model.nv
-        levels = []
-        if opt.joint_limits:
-            lower, upper = self._joint_limits.bounds(state.q[7:], state.v[6:])
-            if n not in self._joint_rows:
-                nj = nv - 6
-                self._joint_rows[n] = np.zeros((nj, n))
-                self._joint_rows[n][np.arange(nj), np.arange(6, nv)] = 1.0
-            levels.append(Level(self._joint_rows[n], lower, upper, "joint limits"))
-        if opt.torque_limits and self._torque_rows is not None:
-            rows = self._torque_rows
-            # In shares of each limit: where the joint-limit level above leaves the limits no feasible point,
-            # the least-squares compromise then spreads the excess in proportion to the limits. In N·m it
-            # put it on the weakest joints (05_09 at 5.0 s: a 22 N·m shoulder at 3.7 times its limit,
-            # 1.4 times for the worst joint in shares).
-            scale = self._tau_scale
-            b_scaled = b[rows] * scale
-            levels.append(Level(dyn_A[rows] * scale[:, None], -1.0 - b_scaled, 1.0 - b_scaled, "torque limits"))
-        return levels
+    def _joint_limit_level(self, state: State, n: int) -> Level:
+        """q̈ of the actuated joints within JointLimits' bounds. (The torque limits are a level of their
+        own below it: their rows have other units, and a pose whose torques cannot be held must not buy
+        torque with joint speed.)"""
+        lower, upper = self._joint_limits.bounds(state.q[7:], state.v[6:])
+        if n not in self._joint_rows:
+            nj = self.model.nv - 6
+            self._joint_rows[n] = np.zeros((nj, n))
+            self._joint_rows[n][np.arange(nj), np.arange(6, self.model.nv)] = 1.0
+        return Level(self._joint_rows[n], lower, upper, "joint limits")
 
     # ----- the step -----
     def step(self, t: float, q: np.ndarray, v: np.ndarray) -> StepResult:

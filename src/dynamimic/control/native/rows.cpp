@@ -2,13 +2,18 @@
 // and control/inverse_dynamics.py say what they are), compiled: at about a microsecond an operation,
 // those took a third of the demo's step.
 //
-// SoleRows: the rows of one sole contact. Given the sole's Jacobian J (6 × nv, world-aligned), its
-// classical acceleration drift, its placement (p, R) and the joint velocities v, `rows` returns
-//   rhs = −drift − kd J v − kp [p − p_anchor; log3(R R_anchorᵀ)]   (the acceleration rows J q̈ = rhs),
-//   Jᵀ G B · unit   (the force variables' share of the dynamics, the variables in units of `unit` N),
-//   and the vertices' positions p + R v_i (world),
+// PhysicalRows: the rows that make a step physical, for one set of soles in contact. Given M and b
+// (Pinocchio's), the joint velocities v and per sole its Jacobian J (6 × nv, world-aligned), classical
+// acceleration drift and placement (p, R), `rows` returns
+//   the dynamics' rows [M, −Σ Jᵀ G B · unit] on x = (q̈, ρ) (ρ the soles' force variables in their order,
+//     in units of `unit` N),
+//   the contacts' acceleration rows [J, 0] q̈ = rhs, per sole
+//     rhs = −drift − kd J v − kp [p − p_anchor; log3(R R_anchorᵀ)],
+//   the torque-limit rows: the actuated rows of the dynamics in shares of each limit, τ_j / limit_j =
+//     scale_j (dyn_j x + b_j) within [−1, 1],
+//   and per sole its vertices' positions p + R v_i (world),
 // with G B = [B_1 … B_np; [r_1]× B_1 … [r_np]× B_np], r_i = R v_i the lever arms of the vertices in world
-// axes and B_i the per-vertex generators (the friction pyramid's, or I₃).
+// axes and B_i the per-vertex generators (the friction pyramid's, or I₃): SoleRows holds a sole's.
 //
 // braking_bound and JointLimits: the joint-limit level's bounds on q̈ (inverse_dynamics.braking_bound
 // says what they are). Written as numpy evaluates them, operation for operation, and compiled without
@@ -17,6 +22,7 @@
 
 #include <pybind11/eigen.h>
 #include <pybind11/pybind11.h>
+#include <pybind11/stl.h>
 
 #include <Eigen/Dense>
 #include <cmath>
@@ -45,29 +51,28 @@ class SoleRows {
         if (vertices.cols() != 3 || per_vertex.rows() != 3)
             throw std::invalid_argument("SoleRows: vertices must be np × 3 and the generators 3 × k");
     }
+    Eigen::Index forces() const { return vertices_.rows() * per_vertex_.cols(); }
 
-    // (J as Pinocchio gives it, column-major, and the vectors by reference: pybind11's conversions cost
-    // more than the products. J is copied row-major here, which keeps the products' rounding as it was.)
-    py::tuple rows(const Eigen::Ref<const Mat>& J_in, const Eigen::Ref<const Vec>& drift, const Vec3& p, const Mat3& R,
-                   const Eigen::Ref<const Vec>& v, double unit) const {
-        if (J_in.rows() != 6 || J_in.cols() != v.size() || drift.size() != 6)
-            throw std::invalid_argument("SoleRows.rows: J must be 6 × nv, the drift 6 and v nv");
-        const RowMat J = J_in;
-        Eigen::Matrix<double, 6, 1> rhs = -drift - kd_ * (J * v);
-        rhs.head<3>() -= kp_ * (p - anchor_p_);
+    // This sole's acceleration rows' rhs, its −Jᵀ G B · unit (the force columns of the dynamics) and its
+    // vertices' positions, written into the blocks given.
+    void fill(const RowMat& J, const Vec& drift, const Vec3& p, const Mat3& R, const Vec& v, double unit,
+              Eigen::Ref<Vec> rhs, Eigen::Ref<RowMat> dynamics_columns, RowMat& positions) const {
+        Eigen::Matrix<double, 6, 1> r6 = -drift - kd_ * (J * v);
+        r6.head<3>() -= kp_ * (p - anchor_p_);
         const Eigen::AngleAxisd error(R * anchor_R_.transpose());   // log3: the rotation vector
-        rhs.tail<3>() -= kp_ * error.angle() * error.axis();
+        r6.tail<3>() -= kp_ * error.angle() * error.axis();
+        rhs = r6;
         const Eigen::Index np = vertices_.rows(), k = per_vertex_.cols();
         Mat GB(6, np * k);
-        RowMat positions(np, 3);
+        positions.resize(np, 3);
         for (Eigen::Index i = 0; i < np; ++i) {
             const Vec3 r = R * vertices_.row(i).transpose();
             GB.block(0, i * k, 3, k) = per_vertex_;
             GB.block(3, i * k, 3, k) = skew(r) * per_vertex_;
             positions.row(i) = (p + r).transpose();
         }
-        Mat JtGB = J.transpose() * GB * unit;
-        return py::make_tuple(Vec(rhs), JtGB, positions);
+        const Mat JtGB = J.transpose() * GB * unit;
+        dynamics_columns = -JtGB;
     }
 
   private:
@@ -75,6 +80,66 @@ class SoleRows {
     Vec3 anchor_p_;
     Mat3 anchor_R_;
     double kp_, kd_;
+};
+
+class PhysicalRows {
+  public:
+    PhysicalRows(std::vector<SoleRows> soles, int nv, double unit, std::vector<Eigen::Index> torque_rows, const Vec& tau_scale)
+        : soles_(std::move(soles)), nv_(nv), unit_(unit), torque_rows_(std::move(torque_rows)), tau_scale_(tau_scale) {
+        if (static_cast<Eigen::Index>(torque_rows_.size()) != tau_scale_.size())
+            throw std::invalid_argument("PhysicalRows: one torque scale a torque row");
+        for (Eigen::Index row : torque_rows_)
+            if (row < 6 || row >= nv) throw std::invalid_argument("PhysicalRows: a torque row must be an actuated row of v");
+        n_ = nv;
+        for (const SoleRows& sole : soles_) n_ += sole.forces();
+    }
+    Eigen::Index variables() const { return n_; }
+
+    // (M as Pinocchio gives it, column-major, and the vectors by reference: pybind11's conversions cost
+    // more than the products. Each J is copied row-major, as numpy's J @ v rounded.)
+    py::tuple rows(const Eigen::Ref<const Mat>& M, const Eigen::Ref<const Vec>& b, const Eigen::Ref<const Vec>& v,
+                   const std::vector<RowMat>& J, const std::vector<Vec>& drift, const std::vector<Vec3>& p,
+                   const std::vector<Mat3>& R) const {
+        const size_t c = soles_.size();
+        if (M.rows() != nv_ || M.cols() != nv_ || b.size() != nv_ || v.size() != nv_)
+            throw std::invalid_argument("PhysicalRows.rows: M must be nv × nv, b and v nv");
+        if (J.size() != c || drift.size() != c || p.size() != c || R.size() != c)
+            throw std::invalid_argument("PhysicalRows.rows: one J, drift, p and R a sole");
+        RowMat dynamics(nv_, n_), contacts = RowMat::Zero(6 * c, n_);
+        Vec rhs(6 * c);
+        dynamics.leftCols(nv_) = M;
+        py::list positions;
+        Eigen::Index col = nv_;
+        const Vec vv = v;
+        for (size_t i = 0; i < c; ++i) {
+            if (J[i].rows() != 6 || J[i].cols() != nv_ || drift[i].size() != 6)
+                throw std::invalid_argument("PhysicalRows.rows: a sole's J must be 6 × nv and its drift 6");
+            contacts.block(6 * i, 0, 6, nv_) = J[i];
+            RowMat vertices;
+            const Eigen::Index k = soles_[i].forces();
+            soles_[i].fill(J[i], drift[i], p[i], R[i], vv, unit_, rhs.segment(6 * i, 6), dynamics.middleCols(col, k), vertices);
+            positions.append(vertices);
+            col += k;
+        }
+        const Eigen::Index m = static_cast<Eigen::Index>(torque_rows_.size());
+        RowMat torque(m, n_);
+        Vec lo(m), hi(m);
+        for (Eigen::Index j = 0; j < m; ++j) {
+            const Eigen::Index row = torque_rows_[j];
+            torque.row(j) = dynamics.row(row) * tau_scale_[j];
+            const double b_scaled = b[row] * tau_scale_[j];
+            lo[j] = -1.0 - b_scaled;
+            hi[j] = 1.0 - b_scaled;
+        }
+        return py::make_tuple(dynamics, contacts, rhs, torque, lo, hi, positions);
+    }
+
+  private:
+    std::vector<SoleRows> soles_;
+    Eigen::Index nv_, n_;
+    double unit_;
+    std::vector<Eigen::Index> torque_rows_;
+    Vec tau_scale_;
 };
 
 // NaN-propagating min and max (numpy's minimum and maximum).
@@ -136,9 +201,13 @@ PYBIND11_MODULE(_rows, m) {
     py::class_<SoleRows>(m, "SoleRows")
         .def(py::init<const Mat&, const Mat&, const Vec3&, const Mat3&, double, double>(), py::arg("vertices"),
              py::arg("per_vertex"), py::arg("anchor_translation"), py::arg("anchor_rotation"), py::arg("kp"),
-             py::arg("kd"))
-        .def("rows", &SoleRows::rows, py::arg("J"), py::arg("drift"), py::arg("translation"), py::arg("rotation"),
-             py::arg("v"), py::arg("unit"));
+             py::arg("kd"));
+    py::class_<PhysicalRows>(m, "PhysicalRows")
+        .def(py::init<std::vector<SoleRows>, int, double, std::vector<Eigen::Index>, const Vec&>(), py::arg("soles"),
+             py::arg("nv"), py::arg("unit"), py::arg("torque_rows"), py::arg("torque_scale"))
+        .def_property_readonly("variables", &PhysicalRows::variables)
+        .def("rows", &PhysicalRows::rows, py::arg("M"), py::arg("b"), py::arg("v"), py::arg("J"), py::arg("drift"),
+             py::arg("translation"), py::arg("rotation"));
     m.def("braking_bound", &braking_bound, py::arg("distance"), py::arg("v"), py::arg("deceleration"), py::arg("dt"));
     py::class_<JointLimits>(m, "JointLimits")
         .def(py::init<const Vec&, const Vec&, const Vec&, double, double>(), py::arg("lower"), py::arg("upper"),
