@@ -483,8 +483,8 @@ def test_the_compiled_physical_rows_match_the_model_written_out(talos, friction)
     torque_rows = [6, 9, 20, model.nv - 1]
     scale = rng.uniform(0.01, 0.1, len(torque_rows))
     rows = PhysicalRows([c.sole_rows for c in contacts], model.nv, 110.0, torque_rows, scale)
-    J, drift, p, R = zip(*(c.frame_terms(model, data) for c in contacts))
-    dyn_A, contact_A, rhs, torque_A, torque_lo, torque_hi, vertices = rows.rows(data.M, data.nle, v, J, drift, p, R)
+    dyn_A, contact_A, rhs, torque_A, torque_lo, torque_hi, vertices = rows.rows(
+        data.M, data.nle, v, [c.frame_terms(model, data) for c in contacts])
 
     n = model.nv + sum(c.n_forces for c in contacts)
     assert rows.variables == n and dyn_A.shape == (model.nv, n) and contact_A.shape == (12, n)

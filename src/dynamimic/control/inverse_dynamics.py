@@ -233,10 +233,8 @@ class InverseDynamics:
         model, data = self.model, self.data
         contacts = list(self.active.values())
         physical = self._physical_rows(contacts)
-        frames = [c.frame_terms(model, data) for c in contacts]
-        J, drift, p, R = zip(*frames) if frames else ((), (), (), ())
         dyn_A, contact_A, contact_rhs, torque_A, torque_lo, torque_hi, positions = physical.rows(
-            data.M, data.nle, state.v, J, drift, p, R)
+            data.M, data.nle, state.v, [c.frame_terms(model, data) for c in contacts])
         n, b = physical.variables, data.nle
         levels = [Level.equality(dyn_A[:6], -b[:6], "dynamics")]
         shares = [self.stack.schedule(c.surface.frame).load_share(state.t, self.options.transition, self.t_end)

@@ -36,6 +36,21 @@ using Mat3 = Eigen::Matrix3d;
 
 namespace {
 
+// A float64 numpy array of a known shape, seen in place whatever its strides (pybind11's conversion of a
+// list of arrays to Eigen matrices copied each: 8 of them cost more than the rows they go into). `keep`
+// holds the array, or its float64 copy, while the view is used.
+using View = Eigen::Map<const RowMat, 0, Eigen::Stride<Eigen::Dynamic, Eigen::Dynamic>>;
+View view(py::handle h, Eigen::Index rows, Eigen::Index cols, const char* what, std::vector<py::object>& keep) {
+    auto a = py::array_t<double, py::array::forcecast>::ensure(h);
+    const bool vector = cols == 1 && a && a.ndim() == 1;
+    if (!a || !(vector ? a.shape(0) == rows : a.ndim() == 2 && a.shape(0) == rows && a.shape(1) == cols))
+        throw std::invalid_argument(std::string("PhysicalRows.rows: ") + what);
+    keep.push_back(a);
+    const Eigen::Index s0 = a.strides(0) / static_cast<Eigen::Index>(sizeof(double));
+    const Eigen::Index s1 = vector ? 1 : a.strides(1) / static_cast<Eigen::Index>(sizeof(double));
+    return View(a.data(), rows, cols, Eigen::Stride<Eigen::Dynamic, Eigen::Dynamic>(s0, s1));
+}
+
 Mat3 skew(const Vec3& e) {
     Mat3 S;
     S << 0.0, -e.z(), e.y(), e.z(), 0.0, -e.x(), -e.y(), e.x(), 0.0;
@@ -95,30 +110,31 @@ class PhysicalRows {
     }
     Eigen::Index variables() const { return n_; }
 
-    // (M as Pinocchio gives it, column-major, and the vectors by reference: pybind11's conversions cost
-    // more than the products. Each J is copied row-major, as numpy's J @ v rounded.)
-    py::tuple rows(const Eigen::Ref<const Mat>& M, const Eigen::Ref<const Vec>& b, const Eigen::Ref<const Vec>& v,
-                   const std::vector<RowMat>& J, const std::vector<Vec>& drift, const std::vector<Vec3>& p,
-                   const std::vector<Mat3>& R) const {
+    // (M, b, v and per sole (J, drift, p, R) as Pinocchio's Python API gives them, seen in place; each J is
+    // copied row-major, as numpy's J @ v rounded)
+    py::tuple rows(py::handle M_in, py::handle b_in, py::handle v_in, const py::sequence& frames) const {
         const size_t c = soles_.size();
-        if (M.rows() != nv_ || M.cols() != nv_ || b.size() != nv_ || v.size() != nv_)
-            throw std::invalid_argument("PhysicalRows.rows: M must be nv × nv, b and v nv");
-        if (J.size() != c || drift.size() != c || p.size() != c || R.size() != c)
-            throw std::invalid_argument("PhysicalRows.rows: one J, drift, p and R a sole");
+        if (frames.size() != c) throw std::invalid_argument("PhysicalRows.rows: one (J, drift, p, R) a sole");
+        std::vector<py::object> keep;
+        const View M = view(M_in, nv_, nv_, "M must be nv × nv", keep);
+        const Vec b = view(b_in, nv_, 1, "b must have nv entries", keep), v = view(v_in, nv_, 1, "v must have nv entries", keep);
         RowMat dynamics(nv_, n_), contacts = RowMat::Zero(6 * c, n_);
         Vec rhs(6 * c);
         dynamics.leftCols(nv_) = M;
         py::list positions;
         Eigen::Index col = nv_;
-        const Vec vv = v;
         for (size_t i = 0; i < c; ++i) {
-            if (J[i].rows() != 6 || J[i].cols() != nv_ || drift[i].size() != 6)
-                throw std::invalid_argument("PhysicalRows.rows: a sole's J must be 6 × nv and its drift 6");
-            contacts.block(6 * i, 0, 6, nv_) = J[i];
+            const py::tuple frame = frames[i];
+            if (frame.size() != 4) throw std::invalid_argument("PhysicalRows.rows: a sole's terms are (J, drift, p, R)");
+            const RowMat J = view(frame[0], 6, nv_, "a sole's J must be 6 × nv", keep);
+            const Vec drift = view(frame[1], 6, 1, "a sole's drift must have 6 entries", keep);
+            const Vec3 p = view(frame[2], 3, 1, "a sole's p must have 3 entries", keep);
+            const Mat3 R = view(frame[3], 3, 3, "a sole's R must be 3 × 3", keep);
+            contacts.block(6 * i, 0, 6, nv_) = J;
             RowMat vertices;
             const Eigen::Index k = soles_[i].forces();
-            soles_[i].fill(J[i], drift[i], p[i], R[i], vv, unit_, rhs.segment(6 * i, 6), dynamics.middleCols(col, k), vertices);
-            positions.append(vertices);
+            soles_[i].fill(J, drift, p, R, v, unit_, rhs.segment(6 * i, 6), dynamics.middleCols(col, k), vertices);
+            positions.append(py::cast(std::move(vertices)));
             col += k;
         }
         const Eigen::Index m = static_cast<Eigen::Index>(torque_rows_.size());
@@ -131,7 +147,8 @@ class PhysicalRows {
             lo[j] = -1.0 - b_scaled;
             hi[j] = 1.0 - b_scaled;
         }
-        return py::make_tuple(dynamics, contacts, rhs, torque, lo, hi, positions);
+        return py::make_tuple(std::move(dynamics), std::move(contacts), std::move(rhs), std::move(torque), std::move(lo),
+                              std::move(hi), positions);   // (moved: pybind11 copies an lvalue)
     }
 
   private:
@@ -186,7 +203,7 @@ class JointLimits {
                 hi[i] = pos_hi;
             }
         }
-        return py::make_tuple(lo, hi);
+        return py::make_tuple(std::move(lo), std::move(hi));
     }
 
   private:
@@ -206,8 +223,7 @@ PYBIND11_MODULE(_rows, m) {
         .def(py::init<std::vector<SoleRows>, int, double, std::vector<Eigen::Index>, const Vec&>(), py::arg("soles"),
              py::arg("nv"), py::arg("unit"), py::arg("torque_rows"), py::arg("torque_scale"))
         .def_property_readonly("variables", &PhysicalRows::variables)
-        .def("rows", &PhysicalRows::rows, py::arg("M"), py::arg("b"), py::arg("v"), py::arg("J"), py::arg("drift"),
-             py::arg("translation"), py::arg("rotation"));
+        .def("rows", &PhysicalRows::rows, py::arg("M"), py::arg("b"), py::arg("v"), py::arg("frames"));
     m.def("braking_bound", &braking_bound, py::arg("distance"), py::arg("v"), py::arg("deceleration"), py::arg("dt"));
     py::class_<JointLimits>(m, "JointLimits")
         .def(py::init<const Vec&, const Vec&, const Vec&, double, double>(), py::arg("lower"), py::arg("upper"),
