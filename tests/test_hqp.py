@@ -102,6 +102,43 @@ def test_fast_path_agrees_with_reference_on_random_mixed_hierarchies():
     assert compared >= 135 and repaired >= 1
 
 
+def split_hierarchy(rng, damped: bool):
+    """Levels shaped as the inverse dynamics' (x = (q̈, ρ)): rows on every variable (dynamics), rows on
+    the first s only (contacts, then tasks, some damped), bounds on the last p (the forces)."""
+    s, p = int(rng.integers(6, 14)), int(rng.integers(6, 14))
+    n = s + p
+    on_first = lambda m: np.hstack([rng.standard_normal((m, s)), np.zeros((m, p))])   # noqa: E731
+    levels = [Level.equality(rng.standard_normal((3, n)), rng.standard_normal(3), "dynamics"),
+              Level.equality(on_first(2), rng.standard_normal(2), "contacts"),
+              Level(np.hstack([np.zeros((p, s)), np.eye(p)]), np.full(p, -0.2), np.full(p, np.inf), "forces")]
+    for k in range(int(rng.integers(1, 4))):
+        m = int(rng.integers(1, s))
+        levels.append(Level.equality(on_first(m), 3.0 * rng.standard_normal(m), f"task {k}",
+                                     damping=0.05 if damped and rng.random() < 0.5 else 0.0))
+    levels.append(Level.equality(np.hstack([np.eye(s), np.zeros((s, p))]), np.zeros(s), "rest"))
+    return levels, n, s
+
+
+@pytest.mark.parametrize("damped", [False, True])
+def test_the_split_free_variables_give_the_answer_of_the_unsplit_cascade(damped):
+    """On hierarchies whose task rows leave the last variables alone, the fast path splits its free
+    variables (info["split"]). In rotated variables x = Q y (Q orthogonal: the same least-norm and
+    damped answers) every row is dense and there is no split. Both give the same x, and undamped, the
+    reference cascade's slacks."""
+    rng = np.random.default_rng(7 + damped)
+    for _ in range(40):
+        levels, n, s = split_hierarchy(rng, damped)
+        fast = solve(levels, n)
+        Q = np.linalg.qr(rng.standard_normal((n, n)))[0]
+        plain = solve([Level(lvl.A @ Q, lvl.lb, lvl.ub, lvl.name, lvl.damping) for lvl in levels], n)
+        assert fast.ok and plain.ok
+        assert fast.info["split"] == s and plain.info["split"] == 0
+        np.testing.assert_allclose(fast.x, Q @ plain.x, rtol=0, atol=1e-7 * (1 + np.abs(fast.x).max()))
+        if not damped:
+            ref = solve_reference(levels, n)
+            np.testing.assert_allclose(fast.slack_norms, ref.slack_norms, atol=MIXED_REL_TOL * (1 + ref.slack_norms.max()))
+
+
 def test_lower_level_never_worsens_upper_and_no_feasible_improvement():
     rng = np.random.default_rng(7)
     for _ in range(30):

@@ -15,6 +15,14 @@ orthonormal columns) intersected with the held inequality rows. Each level is th
   satisfied inequality rows join the held set. A damped equality level with many rows has the same QP
   solved with w eliminated, as a least-distance problem (eliminated_qp).
 
+Split free variables: where some levels' rows are zero on the last variables (from a column s on) and
+others' are not (the inverse dynamics' tasks act on q̈ only, its force bounds on the forces), the first
+rows fixed build Z with its last columns zero on the first s variables (the changes of the forces that
+those rows leave alone: 26 of the 52 free directions in double support). A task level's A Z is then zero
+on those columns, and its QR, nullspace and damped least squares run on the others only, the zero
+columns passing through (the demo's 32-row posture level: 49 columns, 23 of them live). The subspace
+is the same, so is the answer; info["split"] gives s (0: no split).
+
 Where the hierarchy leaves x free, a last step returns the least-norm x (info["least_norm"] is False
 in the rare case where every solver failed that step and x is the last level's optimum instead).
 Where both QP solvers fail on a level, it is held where the levels above left it and the cascade goes
@@ -101,7 +109,7 @@ def _settings() -> tuple:
 
 
 def _solution(out: dict) -> Solution:
-    info = {key: out[key] for key in ("qp_solves", "fallbacks", "least_distance", "repaired", "least_norm")}
+    info = {key: out[key] for key in ("qp_solves", "fallbacks", "least_distance", "repaired", "least_norm", "split")}
     failed = out["failed_level"]
     status, message = "optimal", ""
     if failed is not None:

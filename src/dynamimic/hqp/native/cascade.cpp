@@ -17,6 +17,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <map>
 #include <optional>
 #include <string>
 #include <vector>
@@ -306,16 +307,26 @@ std::vector<int> equality_sense(const Vec& lo, const Vec& hi) {
 // ---------------------------------------------------------------------------------------------------
 // Nullspaces
 
+// The columns of C before its trailing all-zero ones (C's rows do not depend on those variables).
+int live_columns(const Mat& C) {
+    Eigen::Index live = C.cols();
+    while (live > 0 && (C.col(live - 1).array() == 0.0).all()) --live;
+    return static_cast<int>(live);
+}
+
 // The nullspace of an m×r C from the pivoted QR of Cᵀ: Cᵀ P = Q [R; 0], spanned by Q's columns from
-// `rank` on. X Q[:, rank:] goes through the k = min(m, r) reflectors where 4k < r − rank (the COM
-// levels: few rows on many free variables), else through Q[:, rank:] formed once (cascade.py measured
-// it): the reflectors applied to [0; I], not the whole of Q formed (the demo's 32-row posture level
-// left 17 of 49 columns, and forming all 49 took a sixth of the cascade's time).
+// `rank` on. C's trailing all-zero columns (live_columns: Subspace orders the directions that leave a
+// task's variables alone last, and task rows are zero on them) stay out of the QR and pass through
+// unchanged: N = [Q[:, rank:] 0; 0 I]. X Q[:, rank:] goes through the k = min(m, live) reflectors where
+// 4k < live − rank (the COM levels: few rows on many free variables), else through Q[:, rank:] formed
+// once (cascade.py measured it): the reflectors applied to [0; I], not the whole of Q formed (the demo's
+// 32-row posture level left 17 of 49 columns, and forming all 49 took a sixth of the cascade's time).
 class Nullspace {
   public:
-    explicit Nullspace(const Mat& C) : r_(static_cast<int>(C.cols())), k_(static_cast<int>(std::min(C.rows(), C.cols()))) {
+    explicit Nullspace(const Mat& C)
+        : r_(static_cast<int>(C.cols())), live_(live_columns(C)), k_(static_cast<int>(std::min<Eigen::Index>(C.rows(), live_))) {
         Timed timed(timing.factorisations);
-        qr_.compute(C.transpose());
+        qr_.compute(C.leftCols(live_).transpose());
         Vec d = qr_.matrixQR().diagonal().head(k_).cwiseAbs();
         rank_ = 0;
         const double floor = k_ ? RANK_TOL * std::max(1.0, d[0]) : 0.0;
@@ -323,32 +334,39 @@ class Nullspace {
     }
     int rank() const { return rank_; }
     int rows() const { return static_cast<int>(qr_.cols()); }
+    int passing() const { return r_ - live_; }   // the trailing columns that pass through N
 
-    // Q[:, rank:], orthonormal.
-    const Mat& basis() const {
-        if (!basis_) {
-            Timed timed(timing.factorisations);
-            Mat E = Mat::Zero(r_, r_ - rank_);
-            E.bottomRows(r_ - rank_).setIdentity();
-            if (k_) E.applyOnTheLeft(qr_.householderQ());
-            basis_ = std::move(E);
-        }
-        return *basis_;
+    // N, r × (r − rank), orthonormal.
+    Mat basis() const {
+        Mat N = Mat::Zero(r_, r_ - rank_);
+        N.topLeftCorner(live_, live_ - rank_) = live_basis();
+        N.bottomRightCorner(passing(), passing()).setIdentity();
+        return N;
     }
 
+    // X N
     Mat times(const Mat& X) const {
-        if (k_ == 0 || X.rows() == 0) return X.rightCols(r_ - rank_);
-        if (!reflectors()) return X * basis();
-        Timed timed(timing.factorisations);
-        Mat XQ = X * qr_.householderQ();
-        return XQ.rightCols(r_ - rank_);
+        Mat XN(X.rows(), r_ - rank_);
+        XN.rightCols(passing()) = X.rightCols(passing());
+        auto head = XN.leftCols(live_ - rank_);
+        const auto X_live = X.leftCols(live_);
+        if (k_ == 0 || X.rows() == 0 || live_ == rank_) {
+            head = X_live.rightCols(live_ - rank_);
+        } else if (!reflectors()) {
+            head.noalias() = X_live * live_basis();
+        } else {
+            Timed timed(timing.factorisations);
+            Mat XQ = X_live * qr_.householderQ();
+            head = XQ.rightCols(live_ - rank_);
+        }
+        return XN;
     }
 
     // Q[:, :rank] y: a point of C's row space from its coordinates.
     Vec from_row_space(const Vec& y) const {
         Vec full = Vec::Zero(r_);
         full.head(rank_) = y;
-        if (k_) full.applyOnTheLeft(qr_.householderQ());
+        if (k_) full.head(live_).applyOnTheLeft(qr_.householderQ());
         return full;
     }
 
@@ -378,10 +396,79 @@ class Nullspace {
     }
 
   private:
-    bool reflectors() const { return 4 * k_ < r_ - rank_; }
+    bool reflectors() const { return 4 * k_ < live_ - rank_; }
+    // Q[:, rank:] over the live columns
+    const Mat& live_basis() const {
+        if (!basis_) {
+            Timed timed(timing.factorisations);
+            Mat E = Mat::Zero(live_, live_ - rank_);
+            E.bottomRows(live_ - rank_).setIdentity();
+            // (not for no columns: Eigen still builds the reflectors' block factor, 7 µs on the posture level)
+            if (k_ && E.cols()) E.applyOnTheLeft(qr_.householderQ());
+            basis_ = std::move(E);
+        }
+        return *basis_;
+    }
     Eigen::ColPivHouseholderQR<Mat> qr_;
-    int r_, k_, rank_;
+    int r_, live_, k_, rank_;
     mutable std::optional<Mat> basis_;
+};
+
+// The nullspace of A (the rows a first level fixes, on all n variables, Z still I) with a basis whose
+// last columns are zero on the first s variables: [Z_a, Z_i] with Z_i = [0; N_p], N_p spanning
+// null(A_p) (A_p: A's columns from s on), and Z_a the rest, whose part beyond s lies in A_p's row space.
+// In the inverse dynamics (s = nv) Z_i are the changes of the contact forces that the dynamics leave
+// alone (26 of the 52 directions in double support), on which every task row is zero: the task levels'
+// products and factorisations then skip half the free variables (Nullspace's passing columns). On
+// x = (q, Q_p[:, :t] γ), A is B = [A_q, A_p Q_p[:, :t]], whose QR gives Z_a and the least squares.
+class SplitNullspace {
+  public:
+    SplitNullspace(const Eigen::Ref<const RowMat>& A, Eigen::Index s)
+        : s_(s), Qp_(Mat::Identity(A.cols() - s, A.cols() - s)), t_(0), N_(range_columns(A)) {}
+
+    // [Z_a, Z_i] and Z_a's columns
+    std::pair<Mat, int> basis() const {
+        const Eigen::Index p = Qp_.rows(), n = s_ + p;
+        const Mat NB = N_.basis();
+        const int active = static_cast<int>(NB.cols());
+        Mat Z = Mat::Zero(n, active + p - t_);
+        Z.topLeftCorner(s_, active) = NB.topRows(s_);
+        Z.bottomLeftCorner(p, active).noalias() = Qp_.leftCols(t_) * NB.bottomRows(t_);
+        Z.bottomRightCorner(p, p - t_) = Qp_.rightCols(p - t_);
+        return {Z, active};
+    }
+
+    // The least-norm least-squares solution of A x ≈ d.
+    Vec least_squares(const Vec& d) const {
+        const Vec y = N_.least_squares(d, 0.0);
+        Vec x(s_ + Qp_.rows());
+        x.head(s_) = y.head(s_);
+        x.tail(Qp_.rows()) = Qp_.leftCols(t_) * y.tail(t_);
+        return x;
+    }
+
+  private:
+    // B, after Q_p (the pivoted QR of A_pᵀ: its first t columns span A_p's row space, the others null(A_p))
+    Mat range_columns(const Eigen::Ref<const RowMat>& A) {
+        const Eigen::Index m = A.rows(), p = Qp_.rows();
+        {
+            Timed timed(timing.factorisations);
+            Eigen::ColPivHouseholderQR<Mat> qr(A.rightCols(p).transpose());
+            Vec d = qr.matrixQR().diagonal().head(std::min(m, p)).cwiseAbs();
+            const double floor = d.size() ? RANK_TOL * std::max(1.0, d[0]) : 0.0;
+            t_ = static_cast<int>((d.array() > floor).count());
+            if (d.size()) Qp_.applyOnTheLeft(qr.householderQ());
+        }
+        Mat B(m, s_ + t_);
+        B.leftCols(s_) = A.leftCols(s_);
+        B.rightCols(t_).noalias() = A.rightCols(p) * Qp_.leftCols(t_);
+        return B;
+    }
+
+    Eigen::Index s_;
+    Mat Qp_;
+    int t_;
+    Nullspace N_;
 };
 
 // The columns [first, end) outside which every row of A is zero.
@@ -402,9 +489,13 @@ std::pair<Eigen::Index, Eigen::Index> nonzero_columns(const Eigen::Ref<const Row
 
 class Subspace {
   public:
-    explicit Subspace(int n) : n_(n), x0(Vec::Zero(n)), Ain(0, n) {}
+    // split: where > 0, the first restrict builds Z as split_basis(·, split) and the later ones keep it
+    // split while they can (`active_`).
+    Subspace(int n, int split) : n_(n), split_at_(split), x0(Vec::Zero(n)), Ain(0, n) {}
 
     int free() const { return identity_ ? n_ : static_cast<int>(Z_.cols()); }
+    // The first rows fixed will split Z (restrict): solve_jointly then takes their least squares from the split.
+    int first_split() const { return identity_ ? split_at_ : 0; }
     bool has_held() const { return Ain.rows() > 0; }
 
     // A Z: the rows as functions of z.
@@ -414,6 +505,11 @@ class Subspace {
     Mat on_free(const Eigen::Ref<const RowMat>& A) const {
         if (identity_) return Mat(A);
         const auto [first, end] = nonzero_columns(A);
+        if (split() && end <= split_at_) {   // zero on the split's last columns
+            Mat C = Mat::Zero(A.rows(), Z_.cols());
+            if (end > first) C.leftCols(active_).noalias() = A.middleCols(first, end - first) * Z_.block(first, 0, end - first, active_);
+            return C;
+        }
         if (first == 0 && end == A.cols()) return A * Z_;
         return A.middleCols(first, end - first) * Z_.middleRows(first, end - first);
     }
@@ -424,18 +520,39 @@ class Subspace {
     // Keep A x at its current value: restrict Z to the nullspace of A Z.
     void fix_rows(const RowMat& A) {
         if (A.rows() == 0 || free() == 0) return;
-        restrict(Nullspace(on_free(A)));
+        restrict(Nullspace(on_free(A)), A);
     }
 
-    // Z <- Z N; held rows that no longer depend on z are dropped (a row 0·z within bounds that hold
-    // only to round-off would make every later QP infeasible).
-    void restrict(const Nullspace& N) {
+    // Z <- the split's basis (Z was I).
+    void restrict(const SplitNullspace& split) {
+        std::tie(Z_, active_) = split.basis();
+        identity_ = false;
+        AinZ_.reset();
+        drop_settled_rows(Mat(Ain * Z_));
+    }
+
+    // Z <- Z N, N the nullspace of `fixed` Z; held rows that no longer depend on z are dropped (a row
+    // 0·z within bounds that hold only to round-off would make every later QP infeasible).
+    void restrict(const Nullspace& N, const Eigen::Ref<const RowMat>& fixed) {
         std::optional<Mat> kept = std::move(AinZ_);
         AinZ_.reset();
-        Z_ = identity_ ? N.basis() : N.times(Z_);
+        if (identity_ && split_at_ > 0) {
+            std::tie(Z_, active_) = SplitNullspace(fixed, split_at_).basis();
+            kept.reset();
+        } else if (identity_) {
+            Z_ = N.basis();
+        } else {
+            // the split stays where N leaves the last columns alone (task rows are zero on them)
+            if (split()) active_ = N.passing() >= Z_.cols() - active_ ? active_ - N.rank() : -1;
+            Z_ = N.times(Z_);
+        }
         identity_ = false;
         if (!has_held()) return;
-        Mat AinZ = kept ? N.times(*kept) : Mat(Ain * Z_);
+        drop_settled_rows(kept ? N.times(*kept) : Mat(Ain * Z_));
+    }
+
+    void drop_settled_rows(Mat AinZ) {
+        if (!has_held()) return;
         Mask live(AinZ.rows());
         bool all = true;
         for (int i = 0; i < AinZ.rows(); ++i) {
@@ -507,7 +624,10 @@ class Subspace {
     }
 
   private:
+    bool split() const { return active_ >= 0; }
     int n_;
+    int split_at_;
+    int active_ = -1;        // Z's first columns that may be non-zero on the first split_at_ variables (-1: no split)
     bool identity_ = true;   // Z is still I: products with it are skipped
     Mat Z_;
 
@@ -547,23 +667,67 @@ struct Counters {
     int qp_solves = 0, fallbacks = 0, least_distance = 0, repaired = 0;
 };
 
+// min ½‖C z − d‖² + ½μ‖z‖² (μ > 0) without the held rows: the Cholesky factor R of CᵀC + μI and the
+// minimiser z*, from the normal equations (their condition number is at most 1 + ‖C‖²/μ). C's trailing
+// all-zero columns (live_columns) make R = [R_a 0; 0 √μ I], factorised on the live block only.
+class DampedLeastSquares {
+  public:
+    DampedLeastSquares(const Mat& C, const Vec& d, double mu) : live_(live_columns(C)), root_mu_(std::sqrt(mu)) {
+        Timed timed(timing.factorisations);
+        const auto Ca = C.leftCols(live_);
+        Mat H = Ca.transpose() * Ca;
+        H.diagonal().array() += mu;
+        llt_.compute(H);
+        ok = llt_.info() == Eigen::Success;
+        if (ok) {
+            z_star = Vec::Zero(C.cols());
+            z_star.head(live_) = llt_.solve(Ca.transpose() * d);
+        }
+    }
+    bool ok;
+    Vec z_star;
+
+    RowMat right_solve(const RowMat& X) const {   // X R⁻¹
+        RowMat out(X.rows(), X.cols());
+        out.leftCols(live_) = llt_.matrixU().template solve<Eigen::OnTheRight>(X.leftCols(live_));
+        out.rightCols(X.cols() - live_) = X.rightCols(X.cols() - live_) / root_mu_;
+        return out;
+    }
+    Vec solve(const Vec& u) const {   // R⁻¹ u
+        Vec z(u.size());
+        z.head(live_) = llt_.matrixU().solve(u.head(live_));
+        z.tail(u.size() - live_) = u.tail(u.size() - live_) / root_mu_;
+        return z;
+    }
+    Vec times(const Vec& z) const {   // R z
+        Vec u(z.size());
+        u.head(live_) = llt_.matrixU() * z.head(live_);
+        u.tail(z.size() - live_) = z.tail(z.size() - live_) * root_mu_;
+        return u;
+    }
+
+  private:
+    int live_;
+    double root_mu_;
+    Eigen::LLT<Mat> llt_;
+};
+
 // min ½‖C z − d‖² + ½μ‖z‖² over the held rows (μ > 0) as a least-distance problem: with CᵀC + μI = RᵀR
-// and z* the unconstrained minimiser, u = R (z − z*) gives daqp H = I and the held rows only.
+// and z* the unconstrained minimiser (`unconstrained`, where the level has it already), u = R (z − z*)
+// gives daqp H = I and the held rows only.
 std::optional<Vec> eliminated_qp(Subspace& space, const Mat& C, const Vec& d, double mu, const Options& opt,
-                                 Counters& count) {
+                                 Counters& count, const DampedLeastSquares* unconstrained = nullptr) {
+    std::optional<DampedLeastSquares> own;
+    if (!unconstrained) unconstrained = &own.emplace(C, d, mu);
+    if (!unconstrained->ok) return std::nullopt;
+    const DampedLeastSquares& R = *unconstrained;
+    const Vec& z_star = R.z_star;
     auto held = space.held_rows();
     const int r = space.free();
-    Eigen::LLT<Mat> llt;
-    Vec z_star;
     RowMat M;
     {
         Timed timed(timing.factorisations);
-        Mat H = C.transpose() * C;
-        H.diagonal().array() += mu;
-        llt.compute(H);
-        if (llt.info() != Eigen::Success) return std::nullopt;
-        z_star = llt.solve(C.transpose() * d);
-        M = llt.matrixU().template solve<Eigen::OnTheRight>(held.A);   // Ch R⁻¹
+        M = R.right_solve(held.A);   // Ch R⁻¹
     }
     Vec shift = held.A * z_star;
     std::vector<int> sense = equality_sense(held.lo, held.hi);
@@ -571,12 +735,12 @@ std::optional<Vec> eliminated_qp(Subspace& space, const Mat& C, const Vec& d, do
     Mat I = Mat::Identity(r, r);
     Vec f = Vec::Zero(r), u, lam;
     const bool answered = level_daqp(opt, I, f, M, hi, lo, sense, 1e-10, u, &lam) >= 1;
-    Vec z = z_star + llt.matrixU().solve(u);
+    Vec z = z_star + R.solve(u);
     if (answered && within(held.A * z, held.lo, held.hi)) return z;
     // z = 0 meets every held row: u = −R z*
-    auto repaired = repaired_least_distance(M, lo, hi, answered ? &lam : nullptr, -(llt.matrixU() * z_star));
+    auto repaired = repaired_least_distance(M, lo, hi, answered ? &lam : nullptr, -R.times(z_star));
     if (!repaired) return std::nullopt;
-    z = z_star + llt.matrixU().solve(*repaired);
+    z = z_star + R.solve(*repaired);
     if (!within(held.A * z, held.lo, held.hi)) return std::nullopt;
     ++count.repaired;
     return z;
@@ -620,13 +784,20 @@ struct LevelAnswer {
     int exitflag;
 };
 
+// A damped equality level of ldp_min_rows rows or more: solved as a least-distance problem first.
+bool least_distance_level(const Level& level, const Options& opt) {
+    return level.all_equality && level.damping > 0.0 && level.rows() >= opt.ldp_min_rows;
+}
+
 // The slack QP of one level in (z, w): min ½‖w‖² + ½ε‖z‖² s.t. lb <= A x − w <= ub and the held rows;
-// a damped equality level of ldp_min_rows rows or more first as a least-distance problem.
-LevelAnswer level_qp(Subspace& space, const Level& level, const Mat& C, const Options& opt, Counters& count) {
+// a least_distance_level first as a least-distance problem (from its `unconstrained` minimiser, where
+// the cascade has it).
+LevelAnswer level_qp(Subspace& space, const Level& level, const Mat& C, const Options& opt, Counters& count,
+                     const DampedLeastSquares* unconstrained) {
     const int r = space.free(), m = level.rows();
     Vec Ax0 = level.A * space.x0;
-    if (level.all_equality && level.damping > 0.0 && m >= opt.ldp_min_rows) {
-        if (auto z = eliminated_qp(space, C, level.lb - Ax0, level.damping * level.damping, opt, count)) {
+    if (least_distance_level(level, opt)) {
+        if (auto z = eliminated_qp(space, C, level.lb - Ax0, level.damping * level.damping, opt, count, unconstrained)) {
             ++count.least_distance;
             return {z, 1};
         }
@@ -719,13 +890,23 @@ bool solve_jointly(Subspace& space, const std::vector<const Level*>& group, int 
         b.segment(at, level->rows()) = level->lb;
         at += level->rows();
     }
-    Nullspace N(space.on_free(A));
-    Vec x_try = space.point(N.least_squares(b - A * space.x0, 0.0));
-    for (auto* level : group)
-        if ((level->A * x_try - level->lb).norm() > 1e-9 * (1.0 + level->lb.norm())) return false;
-    if (!space.held_satisfied(x_try)) return false;
-    space.x0 = x_try;
-    space.restrict(N);
+    const Vec d = b - A * space.x0;
+    auto accept = [&](const Vec& x_try) {
+        for (auto* level : group)
+            if ((level->A * x_try - level->lb).norm() > 1e-9 * (1.0 + level->lb.norm())) return false;
+        if (!space.held_satisfied(x_try)) return false;
+        space.x0 = x_try;
+        return true;
+    };
+    if (const int split = space.first_split()) {
+        const SplitNullspace N(A, split);
+        if (!accept(space.x0 + N.least_squares(d))) return false;
+        space.restrict(N);
+    } else {
+        const Nullspace N(space.on_free(A));
+        if (!accept(space.point(N.least_squares(d, 0.0)))) return false;
+        space.restrict(N, A);
+    }
     return true;
 }
 
@@ -759,11 +940,32 @@ struct Result {
     int failed_level = -1, failed_exitflag = 0;
     Counters count;
     bool least_norm = true;
+    int split = 0;   // Subspace's split column (0: none)
 };
 
+// Where some levels act on a leading block of the variables only (their rows are zero from some column
+// on) and others do not (the inverse dynamics: contact and task rows act on q̈ only, the dynamics and the
+// force bounds on the forces too), the end of the block that most of those rows share (Subspace's split),
+// else 0. (A wider block, such as a sole's torque-limit rows, which act on that sole's forces too, would
+// leave the task levels fewer zero columns.)
+int split_column(const std::vector<Level>& levels, int n) {
+    std::map<Eigen::Index, int> rows_ending_at;
+    for (const Level& level : levels) {
+        if (level.rows() == 0) continue;
+        const auto [first, end] = nonzero_columns(level.A);
+        if (first == 0 && end < n) rows_ending_at[end] += level.rows();
+    }
+    Eigen::Index split = 0;
+    int most = 0;
+    for (const auto& [end, rows] : rows_ending_at)
+        if (rows >= most) split = end, most = rows;
+    return static_cast<int>(split);
+}
+
 Result solve(const std::vector<Level>& levels, int n, const Options& opt) {
-    Subspace space(n);
     Result result;
+    result.split = split_column(levels, n);
+    Subspace space(n, result.split);
     Counters& count = result.count;
     int merged_until = -1;
     bool try_merge = true;
@@ -772,6 +974,7 @@ Result solve(const std::vector<Level>& levels, int n, const Options& opt) {
         if (level.rows() == 0 || space.free() == 0 || k <= merged_until) continue;
         Mat C;
         std::optional<Nullspace> nullspace;   // an equality level's, where the least-squares step made it
+        std::optional<DampedLeastSquares> unconstrained;   // a least_distance_level's
         if (level.all_equality) {
             C = space.on_free(level.A);
             if (C.cwiseAbs().maxCoeff() <= RANK_TOL * std::max(1.0, level.abs_max)) continue;   // settled
@@ -789,10 +992,16 @@ Result solve(const std::vector<Level>& levels, int n, const Options& opt) {
             }
             try_merge = false;
             nullspace.emplace(C);
-            Vec x_try = space.point(nullspace->least_squares(level.lb - level.A * space.x0, level.damping));
+            // A least_distance_level's least-squares answer from the normal equations that its QP starts
+            // from: the demo's posture level needs that QP at 94 % of the steps, and the QR least squares
+            // cost as much as the Cholesky (17 µs against 16).
+            const Vec d = level.lb - level.A * space.x0;
+            if (least_distance_level(level, opt)) unconstrained.emplace(C, d, level.damping * level.damping);
+            Vec x_try = space.point(unconstrained && unconstrained->ok ? unconstrained->z_star
+                                                                       : nullspace->least_squares(d, level.damping));
             if (space.held_satisfied(x_try)) {
                 space.x0 = x_try;
-                space.restrict(*nullspace);
+                space.restrict(*nullspace, level.A);
                 continue;
             }
         } else {
@@ -811,7 +1020,7 @@ Result solve(const std::vector<Level>& levels, int n, const Options& opt) {
             // A level known feasible is met as constraints first; the slack QP where that fails.
             if (level.feasible) z = constrained_point(space, level);
             if (!z) {
-                LevelAnswer answer = level_qp(space, level, C, opt, count);
+                LevelAnswer answer = level_qp(space, level, C, opt, count, unconstrained ? &*unconstrained : nullptr);
                 z = answer.z;
                 exitflag = answer.exitflag;
                 count.fallbacks += exitflag == FALLBACK;
@@ -830,7 +1039,7 @@ Result solve(const std::vector<Level>& levels, int n, const Options& opt) {
         space.x0 = space.point(*z);
         space.include_x0();
         if (nullspace) {   // an equality level: all its rows fixed, on the Z its QR was taken on
-            space.restrict(*nullspace);
+            space.restrict(*nullspace, level.A);
             continue;
         }
         space.hold_and_fix(level, level.rows_to_fix(space.x0));
@@ -936,6 +1145,7 @@ struct Hierarchy {
         out["least_distance"] = result.count.least_distance;
         out["repaired"] = result.count.repaired;
         out["least_norm"] = result.least_norm;
+        out["split"] = result.split;
         return out;
     }
 };
