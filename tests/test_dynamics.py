@@ -463,7 +463,8 @@ def test_the_compiled_physical_rows_match_the_model_written_out(talos, friction)
     """PhysicalRows (compiled) against eq. (1)-(3) written out here with Pinocchio and numpy, for two soles
     at a moving, bent configuration, the first 5 cm and 0.7 rad from its anchor: the dynamics' rows
     [M, −Σ Jᵀ G B · unit], the contacts' J q̈ = −J̇q̇ − kd J q̇ − kp [p − p_a; log3(R R_aᵀ)], G's moment
-    rows [r_i]× per vertex, the torque rows in shares of each limit, and the vertices p + R v_i."""
+    rows [r_i]× per vertex, the torque rows in shares of each limit, and the vertices p + R v_i; and
+    an answer read back (τ, the vertex forces, their normal force and moment for the ZMP)."""
     from dynamimic.control.contacts import SoleContact
     from dynamimic.control.inverse_dynamics import PhysicalRows
 
@@ -509,3 +510,17 @@ def test_the_compiled_physical_rows_match_the_model_written_out(talos, friction)
     np.testing.assert_allclose(torque_A, dyn_A[torque_rows] * scale[:, None], rtol=1e-15, atol=0)
     np.testing.assert_allclose(torque_lo, -1.0 - data.nle[torque_rows] * scale, rtol=1e-15, atol=1e-15)
     np.testing.assert_allclose(torque_hi, 1.0 - data.nle[torque_rows] * scale, rtol=1e-15, atol=1e-15)
+
+    # an answer x read back: τ from the actuated rows, the vertex forces B ρ (N), their normal and moment
+    x = rng.normal(0.0, 1.0, n)
+    tau, forces, normal, moment = rows.outcome(dyn_A, data.nle, x, vertices)
+    np.testing.assert_allclose(tau, dyn_A[6:] @ x + data.nle[6:], rtol=1e-12, atol=1e-9)
+    col, total, about = model.nv, 0.0, np.zeros(2)
+    for c, f, p in zip(contacts, forces, vertices):
+        expected = (c.basis @ x[col:col + c.n_forces] * 110.0).reshape(-1, 3)
+        np.testing.assert_allclose(f, expected, rtol=1e-12, atol=1e-9)
+        total += expected[:, 2].sum()
+        about += expected[:, 2] @ p[:, :2]
+        col += c.n_forces
+    assert normal == pytest.approx(total, rel=1e-12)
+    np.testing.assert_allclose(moment, about, rtol=1e-12)

@@ -41,7 +41,7 @@ class SoleContact:
         per_vertex = _pyramid(friction) if friction is not None else np.eye(3)
         self.per_vertex = per_vertex.shape[1]
         nv = len(self.vertices)
-        # B (3np × n_forces): the solver's force variables -> vertex forces
+        # B (3np × n_forces): the solver's force variables -> vertex forces (applied per vertex by SoleRows)
         self.basis = np.kron(np.eye(nv), per_vertex)
         self.sole_rows = SoleRows(self.vertices, per_vertex, anchor.translation, anchor.rotation, self.kp, self.kd)
         # lower bounds of the variables: ρ >= 0, or f_z >= 0 with f_x, f_y free
@@ -67,10 +67,6 @@ class SoleContact:
         M = data.oMf[self.frame_id]
         drift = pin.getFrameClassicalAcceleration(model, data, self.frame_id, LWA).vector
         return J, drift, M.translation, M.rotation
-
-    def vertex_forces(self, variables: np.ndarray) -> np.ndarray:
-        """(np, 3) vertex forces, world frame, from the solver's force variables."""
-        return self.basis.dot(variables).reshape(-1, 3)   # (ndarray.dot: @ costs ~1 µs more here)
 
 
 def _pyramid(mu: float) -> np.ndarray:

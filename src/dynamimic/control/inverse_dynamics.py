@@ -73,7 +73,7 @@ class StepResult:
     a: np.ndarray
     tau: np.ndarray
     forces: dict[str, np.ndarray]         # active contact frame -> (np, 3) vertex forces, world
-    vertex_positions: dict[str, np.ndarray]
+    zmp: np.ndarray | None                # x-y of the vertex forces' ZMP (eq. 11); None where they carry no load
     solution: Solution
     physical_violation: float = 0.0       # the largest violation of a PHYSICAL_LEVELS row
     physical_level: str = ""              # and its level
@@ -120,7 +120,7 @@ class StepLevels(NamedTuple):
     n: int                                    # variables: q̈, then the active contacts' force variables
     contacts: list[SoleContact]
     dyn_A: np.ndarray                         # [M, −Σ Jᵀ G B]: its actuated rows give τ
-    vertex_positions: dict[str, np.ndarray]   # active sole frame -> (np, 3) vertices, world
+    vertex_positions: list[np.ndarray]        # per contact, its (np, 3) vertices, world
 
 
 class InverseDynamics:
@@ -248,7 +248,7 @@ class InverseDynamics:
         if any(0.0 < share < 1.0 for share in shares):
             levels.append(self._weight_transfer(contacts, shares, n))
         levels += self._task_levels(state, n)
-        return StepLevels(levels, n, contacts, dyn_A, {c.surface.frame: x for c, x in zip(contacts, positions)})
+        return StepLevels(levels, n, contacts, dyn_A, positions)
 
     def _physical_rows(self, contacts: list[SoleContact]) -> PhysicalRows:
         """The compiled rows of the dynamics, the contacts and the torque limits for these soles in contact
@@ -354,10 +354,7 @@ class InverseDynamics:
                 if largest > violation or not worst:
                     violation, worst = largest, level.name
         x = sol.x
-        tau = step.dyn_A[6:].dot(x) + self.data.nle[6:]   # (ndarray.dot: @ costs ~1 µs more here)
-        forces = {}
-        col = self.model.nv
-        for c in step.contacts:
-            forces[c.surface.frame] = c.vertex_forces(x[col:col + c.n_forces] * self.force_unit)
-            col += c.n_forces
-        return StepResult(x[:self.model.nv].copy(), tau, forces, step.vertex_positions, sol, violation, worst)
+        tau, forces, normal, moment = self._physical[1].outcome(step.dyn_A, self.data.nle, x, step.vertex_positions)
+        zmp = moment / normal if normal > 1e-6 else None
+        return StepResult(x[:self.model.nv].copy(), tau, {c.surface.frame: f for c, f in zip(step.contacts, forces)},
+                          zmp, sol, violation, worst)

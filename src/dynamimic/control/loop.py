@@ -261,15 +261,11 @@ def run_inverse_dynamics(robot: RobotModel, reference: ReferenceTrajectory, stac
         failures += not res.solution.ok
         out["q"][k], out["v"][k], out["a"][k], out["tau"][k] = q, v, res.a, res.tau
         out["com"][k] = idyn.data.com[0]
-        normal, moment = 0.0, np.zeros(2)
         for frame, f in res.forces.items():
             j = frames.index(frame)
             active[k, j] = True
             f_vertices[k, j] = f
-            p = res.vertex_positions[frame]
-            normal += f[:, 2].sum()
-            moment += f[:, 2].dot(p[:, :2])   # (ndarray.dot: @ costs ~1 µs more here)
-        out["zmp"][k, :2] = moment / normal if normal > 1e-6 else idyn.data.com[0][:2]
+        out["zmp"][k, :2] = res.zmp if res.zmp is not None else idyn.data.com[0][:2]
         performable.check(t, res, idyn)
         v = v + res.a * options.dt
         q = pin.integrate(model, q, v * options.dt)

@@ -11,7 +11,8 @@
 //     rhs = −drift − kd J v − kp [p − p_anchor; log3(R R_anchorᵀ)],
 //   the torque-limit rows: the actuated rows of the dynamics in shares of each limit, τ_j / limit_j =
 //     scale_j (dyn_j x + b_j) within [−1, 1],
-//   and per sole its vertices' positions p + R v_i (world),
+//   and per sole its vertices' positions p + R v_i (world);
+// and `outcome` reads the answer x back: τ, the vertex forces and what the ZMP is made of,
 // with G B = [B_1 … B_np; [r_1]× B_1 … [r_np]× B_np], r_i = R v_i the lever arms of the vertices in world
 // axes and B_i the per-vertex generators (the friction pyramid's, or I₃): SoleRows holds a sole's.
 //
@@ -90,6 +91,14 @@ class SoleRows {
         dynamics_columns = -JtGB;
     }
 
+    // (np, 3) vertex forces f_i = B_i ρ_i from this sole's force variables ρ, in N.
+    RowMat vertex_forces(const Vec& rho) const {
+        const Eigen::Index np = vertices_.rows(), k = per_vertex_.cols();
+        RowMat f(np, 3);
+        for (Eigen::Index i = 0; i < np; ++i) f.row(i) = (per_vertex_ * rho.segment(i * k, k)).transpose();
+        return f;
+    }
+
   private:
     Mat vertices_, per_vertex_;
     Vec3 anchor_p_;
@@ -149,6 +158,31 @@ class PhysicalRows {
         }
         return py::make_tuple(std::move(dynamics), std::move(contacts), std::move(rhs), std::move(torque), std::move(lo),
                               std::move(hi), positions);   // (moved: pybind11 copies an lvalue)
+    }
+
+    // The step's answer x read back: τ = the actuated rows of the dynamics times x, plus b's; per sole its
+    // vertex forces (world, N); and the vertex forces' total normal force and moment about the origin's
+    // vertical axis, (Σ f_z, Σ f_z p_xy), for the ZMP (eq. 11) where the total is not zero.
+    py::tuple outcome(py::handle dynamics_in, py::handle b_in, py::handle x_in, const py::sequence& positions) const {
+        if (positions.size() != soles_.size()) throw std::invalid_argument("PhysicalRows.outcome: one positions a sole");
+        std::vector<py::object> keep;
+        const View dynamics = view(dynamics_in, nv_, n_, "the dynamics must be nv × n", keep);
+        const Vec b = view(b_in, nv_, 1, "b must have nv entries", keep), x = view(x_in, n_, 1, "x must have n entries", keep);
+        Vec tau = dynamics.bottomRows(nv_ - 6) * x + b.tail(nv_ - 6);
+        py::list forces;
+        double normal = 0.0;
+        Eigen::Vector2d moment = Eigen::Vector2d::Zero();
+        Eigen::Index col = nv_;
+        for (size_t i = 0; i < soles_.size(); ++i) {
+            const Eigen::Index k = soles_[i].forces();
+            RowMat f = soles_[i].vertex_forces(x.segment(col, k) * unit_);
+            const View p = view(positions[i], f.rows(), 3, "a sole's positions must be np × 3", keep);
+            normal += f.col(2).sum();
+            moment += p.leftCols(2).transpose() * f.col(2);
+            forces.append(py::cast(std::move(f)));
+            col += k;
+        }
+        return py::make_tuple(std::move(tau), forces, normal, Vec(moment));
     }
 
   private:
@@ -223,7 +257,8 @@ PYBIND11_MODULE(_rows, m) {
         .def(py::init<std::vector<SoleRows>, int, double, std::vector<Eigen::Index>, const Vec&>(), py::arg("soles"),
              py::arg("nv"), py::arg("unit"), py::arg("torque_rows"), py::arg("torque_scale"))
         .def_property_readonly("variables", &PhysicalRows::variables)
-        .def("rows", &PhysicalRows::rows, py::arg("M"), py::arg("b"), py::arg("v"), py::arg("frames"));
+        .def("rows", &PhysicalRows::rows, py::arg("M"), py::arg("b"), py::arg("v"), py::arg("frames"))
+        .def("outcome", &PhysicalRows::outcome, py::arg("dynamics"), py::arg("b"), py::arg("x"), py::arg("positions"));
     m.def("braking_bound", &braking_bound, py::arg("distance"), py::arg("v"), py::arg("deceleration"), py::arg("dt"));
     py::class_<JointLimits>(m, "JointLimits")
         .def(py::init<const Vec&, const Vec&, const Vec&, double, double>(), py::arg("lower"), py::arg("upper"),
