@@ -453,8 +453,15 @@ class SplitNullspace {
         const Eigen::Index m = A.rows(), p = Qp_.rows();
         {
             Timed timed(timing.factorisations);
-            Eigen::ColPivHouseholderQR<Mat> qr(A.rightCols(p).transpose());
-            Vec d = qr.matrixQR().diagonal().head(std::min(m, p)).cwiseAbs();
+            // A_p's non-zero rows only (the contact rows are zero on the forces): fewer reflectors
+            std::vector<Eigen::Index> rows;
+            for (Eigen::Index i = 0; i < m; ++i)
+                if ((A.row(i).tail(p).array() != 0.0).any()) rows.push_back(i);
+            if (rows.empty()) return Mat(A.leftCols(s_));   // t = 0: A_p is zero, null(A_p) everything
+            Mat Apt(p, static_cast<Eigen::Index>(rows.size()));
+            for (size_t j = 0; j < rows.size(); ++j) Apt.col(j) = A.row(rows[j]).tail(p).transpose();
+            Eigen::ColPivHouseholderQR<Mat> qr(Apt);
+            Vec d = qr.matrixQR().diagonal().head(std::min<Eigen::Index>(Apt.cols(), p)).cwiseAbs();
             const double floor = d.size() ? RANK_TOL * std::max(1.0, d[0]) : 0.0;
             t_ = static_cast<int>((d.array() > floor).count());
             if (d.size()) Qp_.applyOnTheLeft(qr.householderQ());
