@@ -23,7 +23,7 @@ from ..robot.model import RobotModel
 from .reference import ReferenceTrajectory
 from .stack import Stack, Window
 from .loop import floor_shift
-from .tasks import OperationalTask, Trajectory, add, constant, keyframes
+from .tasks import OperationalTask, Trajectory, keyframes
 
 AXES = ("x", "y", "z", "roll", "pitch", "yaw")
 
@@ -53,26 +53,26 @@ def faded(offset: Trajectory, window: Window, ramp: float) -> Trajectory:
     return trajectory
 
 
-def scatter(axes: Sequence[str], trajectory: Trajectory) -> Trajectory:
-    """A trajectory on some of the six axes, written into a 6-vector (zeros elsewhere)."""
-    rows = [AXES.index(a) for a in axes]
-
-    def full(t):   # (one array for the three: a microsecond a numpy call, at every control step)
-        out = np.zeros((3, 6))
-        out[:, rows] = trajectory(t)
-        return out[0], out[1], out[2]
-
-    return full
-
-
 def add_operational_edit(stack: Stack, robot: RobotModel, reference: ReferenceTrajectory, name: str, frame: str,
                          axes: Sequence[str], offsets: Sequence[tuple[Window, Trajectory]], priority: float,
                          kp: float = 100.0, ramp: float = 0.3) -> None:
     """x_n = x_o + Σ faded offsets, tracked on `axes` of `frame` during the windows of `offsets`."""
     frame_id = robot.frame_id(frame)
-    x_m = [scatter(axes, faded(offset, window, ramp)) for window, offset in offsets]
-    lift = constant(np.r_[0.0, 0.0, floor_shift(robot, reference, stack), 0.0, 0.0, 0.0])
-    target = add(lambda t: reference.frame_state(frame_id, t), lift, *x_m)
+    rows = [AXES.index(a) for a in axes]
+    x_m = [(window, faded(offset, window, ramp)) for window, offset in offsets]
+    lift = floor_shift(robot, reference, stack)
+
+    def target(t):
+        # (x_o, ẋ_o, ẍ_o) in one array, raised by the floor shift, plus the offsets whose window holds t:
+        # outside it an offset is faded to zero (at a microsecond a numpy operation, the offsets of every
+        # window evaluated at every control step cost ~50 µs an edit)
+        out = np.array(reference.frame_state(frame_id, t))
+        out[0, 2] += lift
+        for window, offset in x_m:
+            if window.start <= t <= window.end:
+                out[:, rows] += offset(t)
+        return out[0], out[1], out[2]
+
     stack.add(OperationalTask(name, frame_id, axes_mask(axes), target, kp), priority, [w for w, _ in offsets])
 
 
