@@ -121,6 +121,7 @@ class StepLevels(NamedTuple):
     contacts: list[SoleContact]
     dyn_A: np.ndarray                         # [M, −Σ Jᵀ G B]: its actuated rows give τ
     vertex_positions: list[np.ndarray]        # per contact, its (np, 3) vertices, world
+    physical: PhysicalRows                    # which built the rows above, and reads the answer back
 
 
 class InverseDynamics:
@@ -248,7 +249,7 @@ class InverseDynamics:
         if any(0.0 < share < 1.0 for share in shares):
             levels.append(self._weight_transfer(contacts, shares, n))
         levels += self._task_levels(state, n)
-        return StepLevels(levels, n, contacts, dyn_A, positions)
+        return StepLevels(levels, n, contacts, dyn_A, positions, physical)
 
     def _physical_rows(self, contacts: list[SoleContact]) -> PhysicalRows:
         """The compiled rows of the dynamics, the contacts and the torque limits for these soles in contact
@@ -354,7 +355,7 @@ class InverseDynamics:
                 if largest > violation or not worst:
                     violation, worst = largest, level.name
         x = sol.x
-        tau, forces, normal, moment = self._physical[1].outcome(step.dyn_A, self.data.nle, x, step.vertex_positions)
+        tau, forces, normal, moment = step.physical.outcome(step.dyn_A, self.data.nle, x, step.vertex_positions)
         zmp = moment / normal if normal > 1e-6 else None
         return StepResult(x[:self.model.nv].copy(), tau, {c.surface.frame: f for c, f in zip(step.contacts, forces)},
                           zmp, sol, violation, worst)

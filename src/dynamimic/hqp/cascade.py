@@ -15,10 +15,11 @@ orthonormal columns) intersected with the held inequality rows. Each level is th
   satisfied inequality rows join the held set. A damped equality level with many rows has the same QP
   solved with w eliminated, as a least-distance problem (eliminated_qp).
 
-Split free variables: where some levels' rows are zero on the last variables (from a column s on) and
-others' are not (the inverse dynamics' tasks act on q̈ only, its force bounds on the forces), the first
-rows fixed build Z with its last columns zero on the first s variables (the changes of the forces that
-those rows leave alone: 26 of the 52 free directions in double support). A task level's A Z is then zero
+Split free variables: where most rows act on a leading block of the variables only (zero from a column
+s on: the inverse dynamics' contact and task rows act on q̈, its dynamics and force bounds on the forces
+too), the leading equality levels, solved jointly, build Z with its last columns zero on the first s
+variables (the changes of the forces that those rows leave alone: 26 of the 52 free directions in
+double support). A task level's A Z is then zero
 on those columns, and its QR, nullspace and damped least squares run on the others only, the zero
 columns passing through (the demo's 32-row posture level: 49 columns, 23 of them live). The subspace
 is the same, so is the answer; info["split"] gives s (0: no split).

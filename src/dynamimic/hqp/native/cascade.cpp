@@ -496,12 +496,12 @@ std::pair<Eigen::Index, Eigen::Index> nonzero_columns(const Eigen::Ref<const Row
 
 class Subspace {
   public:
-    // split: where > 0, the first restrict builds Z as split_basis(·, split) and the later ones keep it
-    // split while they can (`active_`).
+    // split: where > 0, the leading equality levels solved jointly (solve_jointly) build Z split at that
+    // column (SplitNullspace), and the later restricts keep it split while they can (`active_`).
     Subspace(int n, int split) : n_(n), split_at_(split), x0(Vec::Zero(n)), Ain(0, n) {}
 
     int free() const { return identity_ ? n_ : static_cast<int>(Z_.cols()); }
-    // The first rows fixed will split Z (restrict): solve_jointly then takes their least squares from the split.
+    // The split column where Z is still I (solve_jointly then splits it), else 0.
     int first_split() const { return identity_ ? split_at_ : 0; }
     bool has_held() const { return Ain.rows() > 0; }
 
@@ -527,7 +527,7 @@ class Subspace {
     // Keep A x at its current value: restrict Z to the nullspace of A Z.
     void fix_rows(const RowMat& A) {
         if (A.rows() == 0 || free() == 0) return;
-        restrict(Nullspace(on_free(A)), A);
+        restrict(Nullspace(on_free(A)));
     }
 
     // Z <- the split's basis (Z was I).
@@ -538,15 +538,12 @@ class Subspace {
         drop_settled_rows(Mat(Ain * Z_));
     }
 
-    // Z <- Z N, N the nullspace of `fixed` Z; held rows that no longer depend on z are dropped (a row
-    // 0·z within bounds that hold only to round-off would make every later QP infeasible).
-    void restrict(const Nullspace& N, const Eigen::Ref<const RowMat>& fixed) {
+    // Z <- Z N; held rows that no longer depend on z are dropped (a row 0·z within bounds that hold
+    // only to round-off would make every later QP infeasible).
+    void restrict(const Nullspace& N) {
         std::optional<Mat> kept = std::move(AinZ_);
         AinZ_.reset();
-        if (identity_ && split_at_ > 0) {
-            std::tie(Z_, active_) = SplitNullspace(fixed, split_at_).basis();
-            kept.reset();
-        } else if (identity_) {
+        if (identity_) {   // (no split: that is made where the leading equality levels are solved jointly)
             Z_ = N.basis();
         } else {
             // the split stays where N leaves the last columns alone (task rows are zero on them)
@@ -912,7 +909,7 @@ bool solve_jointly(Subspace& space, const std::vector<const Level*>& group, int 
     } else {
         const Nullspace N(space.on_free(A));
         if (!accept(space.point(N.least_squares(d, 0.0)))) return false;
-        space.restrict(N, A);
+        space.restrict(N);
     }
     return true;
 }
@@ -1008,7 +1005,7 @@ Result solve(const std::vector<Level>& levels, int n, const Options& opt) {
                                                                        : nullspace->least_squares(d, level.damping));
             if (space.held_satisfied(x_try)) {
                 space.x0 = x_try;
-                space.restrict(*nullspace, level.A);
+                space.restrict(*nullspace);
                 continue;
             }
         } else {
@@ -1046,7 +1043,7 @@ Result solve(const std::vector<Level>& levels, int n, const Options& opt) {
         space.x0 = space.point(*z);
         space.include_x0();
         if (nullspace) {   // an equality level: all its rows fixed, on the Z its QR was taken on
-            space.restrict(*nullspace, level.A);
+            space.restrict(*nullspace);
             continue;
         }
         space.hold_and_fix(level, level.rows_to_fix(space.x0));
