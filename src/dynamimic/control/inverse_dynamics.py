@@ -56,7 +56,10 @@ class DynamicsOptions:
     # rad/s²: the deceleration a joint is planned to brake with before its position limit. A joint's
     # speed toward its limit is kept where this deceleration still stops it there (braking_bound).
     limit_deceleration: float = 20.0
-    contact_kp: float = 100.0      # contact drift stabilisation, 1/s² (0: the paper's exact eq. 2)
+    # Contact drift stabilisation, 1/s² (0: the paper's exact eq. 2), the swing task's gain (loop.py): a
+    # sole lands converging on the floor at the swing's rate, and a softer one let it overshoot into the
+    # floor (100: 05_02's last touch-down sank 0.5 mm below it, 1.9 mm of contact drift).
+    contact_kp: float = 400.0
     transition: float = 0.1        # s: a contact's load ramps in after landing and out before lift-off
 
 
