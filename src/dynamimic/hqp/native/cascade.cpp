@@ -319,8 +319,8 @@ int live_columns(const Mat& C) {
 // task's variables alone last, and task rows are zero on them) stay out of the QR and pass through
 // unchanged: N = [Q[:, rank:] 0; 0 I]. X Q[:, rank:] goes through the k = min(m, live) reflectors where
 // 4k < live − rank (the COM levels: few rows on many free variables), else through Q[:, rank:] formed
-// once (cascade.py measured it): the reflectors applied to [0; I], not the whole of Q formed (the demo's
-// 32-row posture level left 17 of 49 columns, and forming all 49 took a sixth of the cascade's time).
+// once (cascade.py measured it): the reflectors applied to [0; I], not the whole of Q formed (before the
+// split, forming all 49 columns of the demo's 32-row posture level took a sixth of the cascade's time).
 class Nullspace {
   public:
     explicit Nullspace(const Mat& C)
