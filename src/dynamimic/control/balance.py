@@ -20,6 +20,9 @@ below it (`height_target`), so that a height out of reach does not spoil the bal
 
 from __future__ import annotations
 
+import math
+from operator import sub
+
 import numpy as np
 import pinocchio as pin
 from scipy.spatial import ConvexHull
@@ -44,42 +47,63 @@ LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
 class BalanceTask(ComTask):
+    """The balance target (the module's doc) in Python floats: it runs at every control step on 2-vectors,
+    where a numpy operation costs a microsecond or more (several, in the loop, where the solver's work
+    has evicted numpy's code from the caches) and a float operation a few tens of nanoseconds."""
+
     def __init__(self, name: str, robot: RobotModel, reference: ReferenceTrajectory,
                  schedules: list[ContactSchedule], kp: float, margin: float = BALANCE_MARGIN):
         super().__init__(name, [1, 1, 0], self._target, kp)
         self.robot, self.reference, self.schedules = robot, reference, schedules
         self.surfaces = {c.frame: c for c in robot.contacts}   # in the robot's order
-        # the soles' centroids in their frames, homogeneous: [R | p] @ c gives one in the world
-        self._centroids = {c.frame: np.r_[c.vertices.mean(axis=0), 1.0] for c in robot.contacts}
-        self._placed: tuple[State | None, dict] = (None, {})   # (state, the soles' [R | p] at it): see _placements
+        # the soles' centroids in their frames: R c + p gives one in the world (_centre)
+        self._centroids = {c.frame: c.vertices.mean(axis=0).tolist() for c in robot.contacts}
+        self._placed: tuple[State | None, dict] = (None, {})   # (state, the soles' placements at it): see _placements
         self.margin = margin
         self._state: State | None = None
-        self._hulls: dict[tuple, tuple] = {}   # soles -> (placements, hull, its edges): they barely move in contact
-        self._start: np.ndarray | None = None  # the COM's x-y at the first step
+        self._hulls: dict[tuple, tuple] = {}   # soles -> (placements, edges, centre) of their hull: they barely move in contact
+        self._start: list[float] | None = None   # the COM's x-y at the first step
         self._last: tuple | None = None        # ((soles in contact, stance), t, x-y target, its rate) at the previous call
-        self._switches: list[tuple[float, np.ndarray]] = []   # (t, offset) of the changes of that support being blended
+        self._switches: list[tuple[float, list[float]]] = []   # (t, offset) of the changes of that support being blended
 
     def rows(self, t: float, state: State):
         self._state = state
-        return super().rows(t, state)
+        if self.target != self._target:   # a target given in its place: the ComTask's way
+            return super().rows(t, state)
+        return self._com_rows(state, [x[:2] for x in self._reference_com(t)])
 
     def _target(self, t: float):
-        c, cd, cdd = (np.array(x, dtype=float) for x in self.reference.com_state(t))
+        return tuple(np.array(x) for x in self._reference_com(t))
+
+    def _reference_com(self, t: float) -> tuple[list[float], list[float], list[float]]:
+        """The target (c*, ċ*, c̈*), 3 floats each: the x-y of the rule, the reference's height."""
+        c, cd, cdd = (x.tolist() for x in self.reference.com_state(t))
         frames = tuple(s.frame for s in self.schedules if s.active(t))
         if not frames or self._state is None:
             return c, cd, cdd
         if self._start is None:
-            self._start = self._state.data.com[0][:2].copy()
+            self._start = self._state.data.com[0][:2].tolist()
         shift = self._weight_shift(t, frames)
-        point = self.reference.blend(t, self._start, self._support_point(shift, (c, cd, cdd)))
+        point = self._start_blend(t, self._support_point(shift, (c, cd, cdd)))
         point = self._from_switch(t, (frames, shift[1]), point)
         inside = self._inside(point[0], frames)
-        if inside is None:
-            c[:2], cd[:2], cdd[:2] = point
-        else:  # held where the support allows, at rest
-            c[:2], cd[:2], cdd[:2] = inside, 0.0, 0.0
-        self._last = ((frames, shift[1]), t, c[:2].copy(), cd[:2].copy())
-        return c, cd, cdd
+        if inside is not None:   # held where the support allows, at rest
+            point = (inside, [0.0, 0.0], [0.0, 0.0])
+        self._last = ((frames, shift[1]), t, point[0], point[1])
+        (px, py), (vx, vy), (ax, ay) = point
+        return [px, py, c[2]], [vx, vy, cd[2]], [ax, ay, cdd[2]]
+
+    def _start_blend(self, t: float, point):
+        """The reference's start blend (ReferenceTrajectory.blend) of the x-y point from the start's COM."""
+        duration = self.reference.start_blend
+        if t >= duration:
+            return point
+        s, ds, dds = min_jerk(t / duration, duration)
+        (x, y), (vx, vy), (ax, ay) = point
+        x0, y0 = self._start
+        dx, dy = x - x0, y - y0
+        return ([x0 + s * dx, y0 + s * dy], [s * vx + ds * dx, s * vy + ds * dy],
+                [s * ax + 2 * ds * vx + dds * dx, s * ay + 2 * ds * vy + dds * dy])
 
     def _from_switch(self, t: float, support: tuple, point):
         """The target made continuous where `support`, the soles in contact and the stance soles of a
@@ -88,46 +112,47 @@ class BalanceTask(ComTask):
         after the weight went onto the stance sole (05_12 at 1.61 s: the target jumped 21 cm, the robot
         swung its upper body to its joint limits to follow, and fell 1.8 s later). The gap at each
         change fades out over SWITCH_BLEND s (minimum jerk), on top of those still fading (a weight shift
-        that starts soon after a landing leaves the landing's blend as it was); `_target` keeps the sum
-        inside the hull of the soles in contact."""
+        that starts soon after a landing leaves the landing's blend as it was); `_reference_com` keeps
+        the sum inside the hull of the soles in contact."""
         self._switches = [(t0, offset) for t0, offset in self._switches if t - t0 < SWITCH_BLEND]
-        point = self._blended(t, point)
+        point = self._blended(t, point, self._switches)
         if self._last is not None and self._last[0] != support:
             # where the target would be now, had nothing changed (from the last step; after a time with
             # no sole in contact, where the target is not kept, from where it was)
-            _, t_last, p_last, rate_last = self._last
+            _, t_last, (px, py), (vx, vy) = self._last
             ahead = t - t_last if t - t_last <= MAX_STEP else 0.0
-            self._switches.append((t, p_last + rate_last * ahead - point[0]))
+            (x, y) = point[0]
+            self._switches.append((t, [px + vx * ahead - x, py + vy * ahead - y]))
             point = self._blended(t, point, self._switches[-1:])
         return point
 
-    def _blended(self, t: float, point, switches=None):
-        """(p, ṗ, p̈) plus the fading gaps of `switches` (default: all)."""
-        for t0, offset in self._switches if switches is None else switches:
+    @staticmethod
+    def _blended(t: float, point, switches):
+        """(p, ṗ, p̈) plus the fading gaps of `switches`."""
+        for t0, (ox, oy) in switches:
             s, rate, curve = min_jerk((t - t0) / SWITCH_BLEND, SWITCH_BLEND)
-            point = (point[0] + (1.0 - s) * offset, point[1] - rate * offset, point[2] - curve * offset)
+            (x, y), (vx, vy), (ax, ay) = point
+            point = ([x + (1.0 - s) * ox, y + (1.0 - s) * oy], [vx - rate * ox, vy - rate * oy],
+                     [ax - curve * ox, ay - curve * oy])
         return point
 
     def _support_point(self, shift: tuple, com: tuple):
         """(p, ṗ, p̈): the target's x-y before the start blend and the hull (see the module's doc), from the
         reference COM's (c, ċ, c̈) `com` and the weight shift `shift` (_weight_shift). The soles stand
-        still while in contact, so the point moves only through λ and the weight shift. In scalars: numpy
-        costs a microsecond an operation on these 2-vectors, and this runs at every step."""
-        placements = self._placements()
-        # (ndarray.dot: on these small arrays, @ costs 1-2 µs more a product)
-        centres = [placements[f].dot(self._centroids[f])[:2].tolist() for f in self.surfaces]
+        still while in contact, so the point moves only through λ and the weight shift."""
+        centres = [self._centre(f) for f in self.surfaces]
+        (cx, cy, _), (vx, vy, _), (wx, wy, _) = com
         if len(centres) == 2:  # the soles' centres, whether in contact or not: no jump at a switch
             (x0, y0), (x1, y1) = centres
             ax, ay = x1 - x0, y1 - y0
             scale = max(ax * ax + ay * ay, 1e-12)
-            (cx, cy), (vx, vy), (wx, wy) = (x[:2].tolist() for x in com)
             lam = ((cx - x0) * ax + (cy - y0) * ay) / scale
             rate, curve = ((vx * ax + vy * ay) / scale, (wx * ax + wy * ay) / scale) if 0.0 < lam < 1.0 else (0.0, 0.0)
             along = min(max(lam, 0.0), 1.0)
             p = [x0 + along * ax, y0 + along * ay]
             v, a = [rate * ax, rate * ay], [curve * ax, curve * ay]
             # plus the reference COM's offset across the segment, up to ACROSS_LIMIT
-            norm = np.sqrt(scale)
+            norm = math.sqrt(scale)
             nx, ny = -ay / norm, ax / norm
             across = (cx - x0) * nx + (cy - y0) * ny
             if abs(across) < ACROSS_LIMIT:
@@ -136,20 +161,26 @@ class BalanceTask(ComTask):
                 v = [v[0] + v_across * nx, v[1] + v_across * ny]
                 a = [a[0] + a_across * nx, a[1] + a_across * ny]
             else:
-                offset = np.copysign(ACROSS_LIMIT, across)
+                offset = math.copysign(ACROSS_LIMIT, across)
                 p = [p[0] + offset * nx, p[1] + offset * ny]
-            point = (np.array(p), np.array(v), np.array(a))
         else:
-            point = (np.mean(centres, axis=0), np.zeros(2), np.zeros(2))
+            p = [sum(c[0] for c in centres) / len(centres), sum(c[1] for c in centres) / len(centres)]
+            v, a = [0.0, 0.0], [0.0, 0.0]
         (share, share_rate, share_curve), stance = shift
         if share > 0.0:  # towards the nearest point `margin` inside the stance soles (taken as still)
-            goal = self._inside(point[0], stance)
+            goal = self._inside(p, stance)
             if goal is not None:
-                p, v, a = point
-                gap = goal - p
-                point = (p + share * gap, (1.0 - share) * v + share_rate * gap,
-                         (1.0 - share) * a - 2.0 * share_rate * v + share_curve * gap)
-        return point
+                gx, gy = goal[0] - p[0], goal[1] - p[1]
+                return ([p[0] + share * gx, p[1] + share * gy],
+                        [(1.0 - share) * v[0] + share_rate * gx, (1.0 - share) * v[1] + share_rate * gy],
+                        [(1.0 - share) * a[0] - 2.0 * share_rate * v[0] + share_curve * gx,
+                         (1.0 - share) * a[1] - 2.0 * share_rate * v[1] + share_curve * gy])
+        return p, v, a
+
+    def _centre(self, frame: str) -> tuple[float, float]:
+        """x-y of the sole's centroid in the world."""
+        M, (cx, cy, cz) = self._placements()[frame], self._centroids[frame]
+        return M[0] * cx + M[1] * cy + M[2] * cz + M[9], M[3] * cx + M[4] * cy + M[5] * cz + M[10]
 
     def _weight_shift(self, t: float, frames: tuple) -> tuple[tuple, tuple]:
         """Before a sole lifts (the others staying), the share in [0, 1] of the target moved onto the
@@ -168,34 +199,34 @@ class BalanceTask(ComTask):
         u = max(u, 0.0)
         return (u * u * (3.0 - 2.0 * u), 6.0 * u * (1.0 - u) / span, (6.0 - 12.0 * u) / span ** 2), stance
 
-    def _inside(self, p: np.ndarray, frames: tuple) -> np.ndarray | None:
-        """p projected `margin` inside the hull of these soles (None when it already is: the common case,
-        tested on the hull's edges kept with it)."""
-        hull, normals, offsets = self._support(frames)
-        if (normals.dot(p) + offsets).max() <= 0.0:
-            return None
-        return _project_inside(p, hull, self.margin)
+    def _inside(self, p: list[float], frames: tuple) -> list[float] | None:
+        """p projected `margin` inside the hull of these soles (None when it already is: the common case)."""
+        return _projected(p, *self._support(frames))
 
-    def _support(self, frames: tuple) -> tuple[ConvexHull, np.ndarray, np.ndarray]:
-        """The hull of the soles' vertices with its edges n·x + c + margin <= 0 (inside), recomputed when a
-        sole has moved (its placement's entries) more than HULL_TOLERANCE from where it was: a contact's
-        drift is a fraction of a millimetre."""
+    def _support(self, frames: tuple) -> tuple[list[tuple[float, float, float]], tuple[float, float]]:
+        """The edges and the centre of the hull of these soles' vertices (_hull_edges), recomputed when a
+        sole has moved (an entry of its placement) more than HULL_TOLERANCE from where it was: a
+        contact's drift is a fraction of a millimetre."""
         placed = self._placements()
-        placements = np.array([placed[f] for f in frames])
+        placements = [placed[f] for f in frames]
         cached = self._hulls.get(frames)
-        if cached is None or np.abs(cached[0] - placements).max() > HULL_TOLERANCE:
-            points = np.vstack([self.surfaces[f].vertices @ M[:, :3].T + M[:, 3] for f, M in zip(frames, placements)])
-            hull = ConvexHull(points[:, :2])
-            cached = self._hulls[frames] = (placements, hull, hull.equations[:, :2].copy(), hull.equations[:, 2] + self.margin)
+        if cached is None or any(max(map(abs, map(sub, a, b))) > HULL_TOLERANCE for a, b in zip(cached[0], placements)):
+            points = np.vstack([self.surfaces[f].vertices @ np.reshape(M[:9], (3, 3)).T + M[9:]
+                                for f, M in zip(frames, placements)])
+            cached = self._hulls[frames] = (placements, *_hull_edges(ConvexHull(points[:, :2]), self.margin))
         return cached[1:]
 
-    def _placements(self) -> dict[str, np.ndarray]:
-        """Every sole's placement [R | p] (3 × 4, world) at this step, read from Pinocchio once: the
+    def _placements(self) -> dict[str, list[float]]:
+        """Every sole's placement at this step, R's rows then p (12 floats), read from Pinocchio once: the
         support point and the hull both need them."""
         state, placements = self._placed
         if state is not self._state:
             data = self._state.data
-            placements = {f: data.oMf[c.frame_id].homogeneous[:3] for f, c in self.surfaces.items()}
+            placements = {}
+            for f, c in self.surfaces.items():
+                M = data.oMf[c.frame_id]
+                (r0, r1, r2), p = M.rotation.tolist(), M.translation.tolist()
+                placements[f] = r0 + r1 + r2 + p
             self._placed = (self._state, placements)
         return placements
 
@@ -211,36 +242,46 @@ def height_target(reference: ReferenceTrajectory, z_shift: float):
     return target
 
 
-def _project_inside(p: np.ndarray, hull: ConvexHull, margin: float) -> np.ndarray | None:
-    """None if p lies at least `margin` inside the hull, else the nearest such point (the hull shrunk
-    by the margin, or its centroid if the margin leaves nothing)."""
-    points = hull.points
-    normals, offsets = hull.equations[:, :2], hull.equations[:, 2] + margin   # n·x + c + margin <= 0 inside
-    if np.all(normals @ p + offsets <= 0):
+def _hull_edges(hull: ConvexHull, margin: float) -> tuple[list[tuple[float, float, float]], tuple[float, float]]:
+    """The hull's edges shrunk by `margin`, (n_x, n_y, c + margin) with n·x + c + margin <= 0 inside, and
+    the centre of its vertices."""
+    centre = hull.points[hull.vertices].mean(axis=0)
+    return [(nx, ny, c + margin) for nx, ny, c in hull.equations.tolist()], (float(centre[0]), float(centre[1]))
+
+
+def _excess(edges, x: float, y: float) -> float:
+    """How far (x, y) lies outside the shrunk hull's most violated edge (<= 0 inside)."""
+    return max(nx * x + ny * y + c for nx, ny, c in edges)
+
+
+def _projected(p, edges, centre) -> list[float] | None:
+    """None if p lies inside the shrunk hull (_hull_edges), else the nearest point inside it (its centre
+    if the margin leaves nothing). In floats: the balance target calls it at every step of a weight shift."""
+    x, y = p
+    if _excess(edges, x, y) <= 0.0:
         return None
-    centre = points[hull.vertices].mean(axis=0)
-    if np.any(normals @ centre + offsets > 0):
-        return centre
+    cx, cy = centre
+    if _excess(edges, cx, cy) > 0.0:
+        return [cx, cy]
     # the nearest point of the shrunk polygon: project onto the most violated edge until none is
     # (converges in a step or two for the 4-8 edges of the soles' hull); if not, the point of the
     # segment to the centre where it enters the polygon (bisection)
-    q = p.copy()
     for _ in range(8):
-        worst = np.argmax(normals @ q + offsets)
-        excess = normals[worst] @ q + offsets[worst]
+        excess, nx, ny = max((nx * x + ny * y + c, nx, ny) for nx, ny, c in edges)
         if excess <= 1e-12:
             break
-        q = q - excess * normals[worst]
-    if np.any(normals @ q + offsets > 1e-9):
+        x, y = x - excess * nx, y - excess * ny
+    if _excess(edges, x, y) > 1e-9:
         lo, hi = 0.0, 1.0   # fall back on the segment towards the centre
+        dx, dy = p[0] - cx, p[1] - cy
         for _ in range(40):
             mid = (lo + hi) / 2
-            if np.all(normals @ (centre + mid * (p - centre)) + offsets <= 0):
+            if _excess(edges, cx + mid * dx, cy + mid * dy) <= 0.0:
                 lo = mid
             else:
                 hi = mid
-        q = centre + lo * (p - centre)
-    return q
+        x, y = cx + lo * dx, cy + lo * dy
+    return [x, y]
 
 
 def over_the_soles(robot: RobotModel, q: np.ndarray, frame_ids: list[int], margin: float = BALANCE_MARGIN) -> np.ndarray:
@@ -268,12 +309,11 @@ def over_the_soles(robot: RobotModel, q: np.ndarray, frame_ids: list[int], margi
         e_soles = np.concatenate([np.concatenate([data.oMf[f].translation - M.translation,
                                                   pin.log3(data.oMf[f].rotation @ M.rotation.T)])
                                   for f, M in zip(frame_ids, anchors)])
-        target = _project_inside(com[:2], hull, margin)
-        if target is None and np.abs(e_soles).max() < 1e-8:
+        if _projected(com[:2].tolist(), *_hull_edges(hull, margin)) is None and np.abs(e_soles).max() < 1e-8:
             return q
         # aim a hair deeper inside, and move at most 5 cm a step (the rows are linearised)
-        target = _project_inside(com[:2], hull, margin + 1e-3)
-        step = np.zeros(2) if target is None else target - com[:2]
+        target = _projected(com[:2].tolist(), *_hull_edges(hull, margin + 1e-3))
+        step = np.zeros(2) if target is None else np.array(target) - com[:2]
         step *= min(1.0, 0.05 / max(np.linalg.norm(step), 1e-12))
         J_soles = np.vstack([pin.getFrameJacobian(model, data, f, LWA) for f in frame_ids])
         limits = np.zeros((nv - 6, nv))

@@ -134,9 +134,13 @@ class ComTask:
         return f"ComTask({self.name!r}, axes={self.mask.astype(int).tolist()}, kp={self.kp:g})"
 
     def rows(self, t: float, state: State):
-        # in Python floats, the same operations in the same order as numpy's on the 1-3 axes (at ~1 µs
-        # a numpy operation, they took 12 µs; two COM tasks run at every step)
-        c_ref, cd_ref, cdd_ref = (np.asarray(x, dtype=float)[self._axes].tolist() for x in self.target(t))
+        return self._com_rows(state, [np.asarray(x, dtype=float)[self._axes].tolist() for x in self.target(t)])
+
+    def _com_rows(self, state: State, target):
+        """The rows from the target (c*, ċ*, c̈*) on the task's axes, as lists of floats: in Python floats,
+        the same operations in the same order as numpy's on the 1-3 axes (at ~1 µs a numpy operation,
+        they took 12 µs; two COM tasks run at every step)."""
+        c_ref, cd_ref, cdd_ref = target
         data, axes, kp, kd = state.data, self._axes, self.kp, self.kd
         c, cd, cdd = data.com[0][axes].tolist(), data.vcom[0][axes].tolist(), data.acom[0][axes].tolist()
         rhs = [kd * (cd_ref[i] - cd[i]) + kp * (c_ref[i] - c[i]) + (cdd_ref[i] - cdd[i]) for i in range(len(c))]
