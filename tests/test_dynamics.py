@@ -213,16 +213,15 @@ def test_a_step_that_breaks_the_physics_stops_the_run(talos, monkeypatch):
     clips used to go on with -1400 N normal forces after a failed step): the run stops and says so."""
     from dynamimic.control.loop import DivergenceError
     from dynamimic.hqp import WorkingSetSolver
+    from dynamimic.hqp.levels import make_solution
 
     reference = ReferenceTrajectory(standing_reference(talos, 0.2), talos)
     real = WorkingSetSolver.solve
 
     def broken(self, levels, n):
-        sol = real(self, levels, n)
-        sol.x = sol.x.copy()
-        sol.x[talos.nv:] -= 1.0   # every force variable pushed below its bound
-        sol.slacks = [level.violation(sol.x) for level in levels]
-        return sol
+        x = real(self, levels, n).x.copy()
+        x[talos.nv:] -= 1.0   # every force variable pushed below its bound
+        return make_solution(levels, x)
 
     monkeypatch.setattr(WorkingSetSolver, "solve", broken)
     with pytest.raises(DivergenceError, match="breaks the dynamics, contact or force rows"):

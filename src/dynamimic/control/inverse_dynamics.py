@@ -352,11 +352,9 @@ class InverseDynamics:
         step = self.levels(state)
         sol = self.solver.solve(step.levels, step.n)
         violation, worst = 0.0, ""
-        for level, w in zip(step.levels, sol.slacks):
-            if level.name in PHYSICAL_LEVELS and w.size:
-                largest = float(w.max())
-                if largest > violation or not worst:
-                    violation, worst = largest, level.name
+        for level, largest in zip(step.levels, sol.worst):
+            if level.name in PHYSICAL_LEVELS and level.rows and (largest > violation or not worst):
+                violation, worst = largest, level.name
         x = sol.x
         tau, forces, normal, moment = step.physical.outcome(step.dyn_A, self.data.nle, x, step.vertex_positions)
         zmp = moment / normal if normal > 1e-6 else None

@@ -116,7 +116,7 @@ def _solution(out: dict) -> Solution:
     if failed is not None:
         status = "solver_failure"
         message = f"daqp (exit flag {out['failed_exitflag']}) and PIQP both failed at level {failed}"
-    return Solution(out["x"], out["slacks"], status, failed, message, info)
+    return Solution(out["x"], out["violations"], out["ends"], out["worst"], status, failed, message, info)
 
 
 def _interior_point(H: np.ndarray, A: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray | None:

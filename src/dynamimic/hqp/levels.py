@@ -118,7 +118,9 @@ class Level:
 @dataclass
 class Solution:
     x: np.ndarray
-    slacks: list[np.ndarray]          # per level: the violation of each row at x
+    violations: np.ndarray            # how much each row is violated at x, every level's rows in turn
+    ends: list[int]                   # where each level's rows end in `violations`
+    worst: list[float]                # per level: its largest violation (0.0 for a level without rows)
     status: str = "optimal"           # "optimal" or "solver_failure"
     failed_level: int | None = None   # the level where the QP solver failed, if any
     message: str = ""
@@ -129,18 +131,26 @@ class Solution:
         return self.status == "optimal"
 
     @property
+    def slacks(self) -> list[np.ndarray]:
+        """Per level: the violation of each of its rows at x. (Split on demand: the control loop reads
+        `worst` only, and ten arrays a step cost it ~10 µs.)"""
+        return np.split(self.violations, self.ends[:-1]) if self.ends else []
+
+    @property
     def slack_norms(self) -> np.ndarray:
         return np.array([np.linalg.norm(w) for w in self.slacks])
 
     @property
     def feasible_levels(self) -> np.ndarray:
         """Per level: True when every row holds (an infeasible level gets its least-squares compromise)."""
-        return np.array([bool(np.all(w <= 1e-7)) for w in self.slacks])
+        return np.array([w <= 1e-7 for w in self.worst])
 
 
 def make_solution(levels: list[Level], x: np.ndarray, status: str = "optimal", failed: int | None = None,
                   message: str = "", info: dict | None = None) -> Solution:
-    return Solution(x, [lvl.violation(x) for lvl in levels], status, failed, message, info or {})
+    slacks = [lvl.violation(x) for lvl in levels]
+    return Solution(x, np.concatenate(slacks) if slacks else np.zeros(0), np.cumsum([w.size for w in slacks]).tolist(),
+                    [float(w.max(initial=0.0)) for w in slacks], status, failed, message, info or {})
 
 
 def check_levels(levels: list[Level], n: int | None) -> int:

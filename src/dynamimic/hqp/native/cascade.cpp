@@ -90,6 +90,19 @@ Vec select(const Eigen::Ref<const Vec>& v, const Mask& mask, bool want) {
     return Eigen::Map<Vec>(out.data(), out.size());
 }
 
+// The columns [first, end) outside which every row of A is zero.
+std::pair<Eigen::Index, Eigen::Index> nonzero_columns(const Eigen::Ref<const RowMat>& A) {
+    Eigen::Index first = A.cols(), end = 0;
+    for (Eigen::Index i = 0; i < A.rows(); ++i) {
+        Eigen::Index j = 0, k = A.cols();
+        while (j < first && A(i, j) == 0.0) ++j;
+        while (k > end && A(i, k - 1) == 0.0) --k;
+        first = std::min(first, j);
+        end = std::max(end, k);
+    }
+    return {first, std::max(first, end)};
+}
+
 // The rows lb <= A x <= ub of one level, or those of them that a mask keeps (WorkingSetSolver's screening).
 struct Level {
     Mask kept;        // the mask of the rows solved with (empty: all)
@@ -101,6 +114,7 @@ struct Level {
     Mask eq;   // per row: lb == ub
     bool all_equality;
     double abs_max;
+    std::pair<Eigen::Index, Eigen::Index> cols;   // nonzero_columns(A), which every product with Z takes
 
     Level(const double* a, int m, int n, const Eigen::Ref<const Vec>& lb_, const Eigen::Ref<const Vec>& ub_,
           double damping_, bool feasible_, const bool* keep)
@@ -115,6 +129,7 @@ struct Level {
             all_equality = all_equality && eq[i];
         }
         abs_max = rows() ? A.cwiseAbs().maxCoeff() : 0.0;
+        cols = nonzero_columns(A);
     }
     int rows() const { return static_cast<int>(A.rows()); }
 
@@ -478,19 +493,6 @@ class SplitNullspace {
     Nullspace N_;
 };
 
-// The columns [first, end) outside which every row of A is zero.
-std::pair<Eigen::Index, Eigen::Index> nonzero_columns(const Eigen::Ref<const RowMat>& A) {
-    Eigen::Index first = A.cols(), end = 0;
-    for (Eigen::Index i = 0; i < A.rows(); ++i) {
-        Eigen::Index j = 0, k = A.cols();
-        while (j < first && A(i, j) == 0.0) ++j;
-        while (k > end && A(i, k - 1) == 0.0) --k;
-        first = std::min(first, j);
-        end = std::max(end, k);
-    }
-    return {first, std::max(first, end)};
-}
-
 // ---------------------------------------------------------------------------------------------------
 // The solution set so far
 
@@ -509,9 +511,12 @@ class Subspace {
     // (over the columns where A has a non-zero: task rows act on q̈ only, force bounds on ρ only, and the
     // product skips the rows of Z that zeros would multiply; the same terms, their round-off summed in
     // another order: 05_02's captured answers moved by 1e-9 relative, the solves took 5 % less)
-    Mat on_free(const Eigen::Ref<const RowMat>& A) const {
+    Mat on_free(const Eigen::Ref<const RowMat>& A) const { return on_free(A, identity_ ? std::pair<Eigen::Index, Eigen::Index>{} : nonzero_columns(A)); }
+    Mat on_free(const Level& level) const { return on_free(level.A, level.cols); }
+    // (cols: nonzero_columns(A))
+    Mat on_free(const Eigen::Ref<const RowMat>& A, std::pair<Eigen::Index, Eigen::Index> cols) const {
         if (identity_) return Mat(A);
-        const auto [first, end] = nonzero_columns(A);
+        const auto [first, end] = cols;
         if (split() && end <= split_at_) {   // zero on the split's last columns
             Mat C = Mat::Zero(A.rows(), Z_.cols());
             if (end > first) C.leftCols(active_).noalias() = A.middleCols(first, end - first) * Z_.block(first, 0, end - first, active_);
@@ -846,7 +851,7 @@ LevelAnswer level_qp(Subspace& space, const Level& level, const Mat& C, const Op
 
 // min ½‖z‖² s.t. the level's rows and the held ones as constraints (a level known feasible).
 std::optional<Vec> constrained_point(Subspace& space, const Level& level) {
-    Mat C = space.on_free(level.A);
+    Mat C = space.on_free(level);
     Vec Ax0 = level.A * space.x0;
     const int m = level.rows();
     auto held = space.held_rows();
@@ -956,7 +961,7 @@ int split_column(const std::vector<Level>& levels, int n) {
     std::map<Eigen::Index, int> rows_ending_at;
     for (const Level& level : levels) {
         if (level.rows() == 0) continue;
-        const auto [first, end] = nonzero_columns(level.A);
+        const auto [first, end] = level.cols;
         if (first == 0 && end < n) rows_ending_at[end] += level.rows();
     }
     Eigen::Index split = 0;
@@ -980,7 +985,7 @@ Result solve(const std::vector<Level>& levels, int n, const Options& opt) {
         std::optional<Nullspace> nullspace;   // an equality level's, where the least-squares step made it
         std::optional<DampedLeastSquares> unconstrained;   // a least_distance_level's
         if (level.all_equality) {
-            C = space.on_free(level.A);
+            C = space.on_free(level);
             if (C.cwiseAbs().maxCoeff() <= RANK_TOL * std::max(1.0, level.abs_max)) continue;   // settled
             // Only the leading run of equality levels is tried jointly (dynamics + contacts, always
             // compatible); task levels below usually conflict, and a failed try costs one QR.
@@ -1014,7 +1019,7 @@ Result solve(const std::vector<Level>& levels, int n, const Options& opt) {
                 space.hold_and_fix(level, level.eq);
                 continue;
             }
-            C = space.on_free(level.A);
+            C = space.on_free(level);
         }
         const bool forced_failure =
             std::find(opt.failing_levels.begin(), opt.failing_levels.end(), k) != opt.failing_levels.end();
@@ -1131,17 +1136,28 @@ struct Hierarchy {
         return m ? Vec(Eigen::Map<const RowMat>(As[k].data(), m, n) * x) : Vec(0);
     }
 
-    // The answer, with per level the violation of every row (kept or not) at it.
-    py::dict outputs(const Result& result) const {
-        py::list slacks;
-        for (size_t k = 0; k < size(); ++k) {
-            Vec Ax = values(k, result.x);
+    // The answer, with the violation of every row (kept or not) at it, level after level in one array
+    // (`ends`: where each level's rows end), and per level the largest (0 for none). `known` gives A x
+    // for the levels whose rows the screening has just evaluated at this x (empty: not known).
+    py::dict outputs(const Result& result, const std::vector<Vec>& known = {}) const {
+        std::vector<int> ends(size());
+        std::vector<double> worst(size(), 0.0);
+        int total = 0;
+        for (size_t k = 0; k < size(); ++k) ends[k] = total += rows(k);
+        Vec violations(total);
+        for (size_t k = 0, at = 0; k < size(); at = ends[k++]) {
+            if (rows(k) == 0) continue;
+            const Vec Ax = k < known.size() && known[k].size() ? known[k] : values(k, result.x);
             Eigen::Map<const Vec> lb(lbs[k].data(), rows(k)), ub(ubs[k].data(), rows(k));
-            slacks.append(Vec((lb - Ax).cwiseMax(Ax - ub).cwiseMax(0.0)));
+            auto w = violations.segment(at, rows(k));
+            w = (lb - Ax).cwiseMax(Ax - ub).cwiseMax(0.0);
+            worst[k] = w.maxCoeff();
         }
         py::dict out;
         out["x"] = result.x;
-        out["slacks"] = slacks;
+        out["violations"] = std::move(violations);
+        out["ends"] = std::move(ends);
+        out["worst"] = std::move(worst);
         out["failed_level"] = result.failed_level < 0 ? py::object(py::none()) : py::int_(result.failed_level);
         out["failed_exitflag"] = result.failed_exitflag;
         out["qp_solves"] = result.count.qp_solves;
@@ -1242,7 +1258,7 @@ py::dict screened_solve_py(const std::vector<Array>& As, const std::vector<Array
         }
         active.append(rows);
     }
-    py::dict out = h.outputs(result);
+    py::dict out = h.outputs(result, values);
     out["rounds"] = rounds;
     out["active"] = active;
     return out;
