@@ -487,9 +487,8 @@ def test_the_compiled_physical_rows_match_the_model_written_out(talos, friction)
         data.M, data.nle, v, [c.frame_terms(model, data) for c in contacts])
 
     n = model.nv + sum(c.n_forces for c in contacts)
-    assert rows.variables == n and dyn_A.shape == (model.nv, n) and contact_A.shape == (12, n)
+    assert rows.variables == n and dyn_A.shape == (model.nv, n) and contact_A.shape == (12, model.nv)   # on q̈ alone
     np.testing.assert_array_equal(dyn_A[:, :model.nv], data.M)
-    np.testing.assert_array_equal(contact_A[:, model.nv:], 0.0)
     col = model.nv
     for k, c in enumerate(contacts):
         M = data.oMf[c.frame_id]
@@ -497,7 +496,7 @@ def test_the_compiled_physical_rows_match_the_model_written_out(talos, friction)
         acc = pin.getFrameClassicalAcceleration(model, data, c.frame_id, LWA).vector
         error = np.r_[M.translation - c.anchor.translation, pin.log3(M.rotation @ c.anchor.rotation.T)]
         assert np.linalg.norm(error[3:]) == pytest.approx(0.0 if k else np.linalg.norm([0.4, -0.5, 0.3]))
-        np.testing.assert_allclose(contact_A[6 * k:6 * k + 6, :model.nv], J_ref, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(contact_A[6 * k:6 * k + 6], J_ref, rtol=0, atol=1e-14)
         np.testing.assert_allclose(rhs[6 * k:6 * k + 6], -acc - c.kd * (J_ref @ v) - c.kp * error, rtol=1e-12, atol=1e-10)
         G = np.zeros((6, 3 * len(c.vertices)))
         for i, r in enumerate(c.vertices @ M.rotation.T):

@@ -240,8 +240,36 @@ def test_bad_levels_name_the_level(make, message, solver):
 
 
 def test_column_mismatch_names_the_level():
-    with pytest.raises(HqpInputError, match="level 1 'b'"):
-        solve([Level(np.ones((1, 3)), [0.0], [0.0], "a"), Level(np.ones((1, 4)), [0.0], [0.0], "b")])
+    with pytest.raises(HqpInputError, match="level 1 'b': A has 4 columns, expected at most 3"):
+        solve([Level(np.ones((1, 3)), [0.0], [0.0], "a"), Level(np.ones((1, 4)), [0.0], [0.0], "b")], 3)
+
+
+def test_a_level_narrower_than_the_variables_acts_on_the_leading_ones():
+    """A level whose A has k < n columns is the level with A widened by zero columns: the fast cascade,
+    screened or not, gives the same x to the bit (it widens A itself), the reference solver the same x,
+    and the variables are counted from the widest level where n is not given."""
+    from dynamimic.hqp import WorkingSetSolver
+
+    rng = np.random.default_rng(5)
+    narrowed = 0
+    for _ in range(40):
+        levels, n = random_hierarchy(rng)
+        narrow, wide = [], []
+        for lvl in levels:
+            k = int(rng.integers(1, n + 1)) if lvl.rows else n
+            A = lvl.A.copy()
+            A[:, k:] = 0.0
+            narrow.append(Level(A[:, :k].copy(), lvl.lb, lvl.ub, lvl.name))
+            wide.append(Level(A, lvl.lb, lvl.ub, lvl.name))
+            narrowed += k < n
+        a, b = solve(narrow, n), solve(wide, n)
+        np.testing.assert_array_equal(a.x, b.x)
+        np.testing.assert_allclose(a.violations, b.violations, rtol=0, atol=1e-12)
+        screened, full = WorkingSetSolver().solve(narrow, n), WorkingSetSolver().solve(wide, n)
+        np.testing.assert_array_equal(screened.x, full.x)
+        np.testing.assert_allclose(solve_reference(narrow, n).x, solve_reference(wide, n).x, atol=1e-6)
+    assert narrowed > 50
+    assert solve([Level.equality(np.ones((1, 2)), [1.0]), Level.equality(np.eye(3), np.zeros(3))]).x.size == 3
 
 
 def test_working_set_screening_gives_the_full_hierarchys_answer():

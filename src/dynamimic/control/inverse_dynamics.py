@@ -144,10 +144,11 @@ class InverseDynamics:
         # shrink to ~1e-2, which made the QPs of the task levels ill-conditioned.
         self.force_unit = self.weight / sum(len(c.vertices) for c in robot.contacts)
         nv = self.model.nv
-        self._rest: dict[int, Level] = {}
-        self._task_matrices: dict[tuple, tuple] = {}   # see _task_matrix
+        # q̈ = 0 and q̈ of the actuated joints: the rows of the rest and joint-limit levels, on q̈ only
+        self._rest = Level.equality(np.eye(nv), np.zeros(nv), "rest")
+        self._joint_rows = np.eye(nv)[6:]
+        self._stacks: dict[tuple, tuple] = {}   # see _stacked
         self._bounds: dict[tuple, Level] = {}    # active contacts -> their force bounds (_force_bounds)
-        self._joint_rows: dict[int, np.ndarray] = {}   # n -> the rows selecting q̈ of the actuated joints
         self._committed: set[tuple[str, float]] = set()   # lift-offs whose load ramp has begun
         self.waiting: dict[str, float] = {}   # soles whose touch-down waits -> when it was due
         self.state: State | None = None       # the last update's
@@ -246,12 +247,12 @@ class InverseDynamics:
         if contacts:
             levels += [Level.equality(contact_A, contact_rhs, "contacts"), self._force_bounds(contacts, shares, n)]
         if self.options.joint_limits:
-            levels.append(self._joint_limit_level(state, n))
+            levels.append(self._joint_limit_level(state))
         if torque_A.shape[0]:
             levels.append(Level(torque_A, torque_lo, torque_hi, "torque limits"))
         if any(0.0 < share < 1.0 for share in shares):
             levels.append(self._weight_transfer(contacts, shares, n))
-        levels += self._task_levels(state, n)
+        levels += self._task_levels(state)
         return StepLevels(levels, n, contacts, dyn_A, positions, physical)
 
     def _physical_rows(self, contacts: list[SoleContact]) -> PhysicalRows:
@@ -298,52 +299,40 @@ class InverseDynamics:
             self._bounds[key] = Level(bounds, np.concatenate(lo), np.concatenate(hi), "contact forces", feasible=True)
         return self._bounds[key]
 
-    def _task_levels(self, state: State, n: int) -> list[Level]:
-        nv = self.model.nv
+    def _task_levels(self, state: State) -> list[Level]:
+        """The task levels, their rows on q̈ only (the leading variables: hqp.Level), then the rest."""
         levels = []
         for _, tasks in self.stack.task_levels(state.t):
             rows = [task.rows(state.t, state) for task in tasks]
-            rhs = rows[0][1] if len(rows) == 1 else np.concatenate([r for _, r in rows])
-            A, name = self._task_matrix(tasks, [J for J, _ in rows], n)
+            if len(rows) == 1:
+                (A, rhs), name = rows[0], tasks[0].name
+            else:
+                A, name = self._stacked(tasks, [J for J, _ in rows])
+                rhs = np.concatenate([r for _, r in rows])
             levels.append(Level.equality(A, rhs, name, self.options.task_damping))
         # Lowest level: where the tasks leave the motion free, the robot does not accelerate. Without it
         # the least-norm tie-break would trade ‖f‖ for ‖q̈‖ and let a task-free robot sag.
-        if n not in self._rest:  # constant for a number of force variables
-            rest = np.zeros((nv, n))
-            rest[:, :nv] = np.eye(nv)
-            self._rest[n] = Level.equality(rest, np.zeros(nv), "rest")
-        levels.append(self._rest[n])
+        levels.append(self._rest)
         return levels
 
-    def _task_matrix(self, tasks: list, jacobians: list[np.ndarray], n: int) -> tuple[np.ndarray, str]:
-        """A level's rows on x = (q̈, ρ) from its tasks' Jacobians, and its name. Kept (read-only) while
-        every Jacobian is the very array of the last step: the posture tasks' selections are constant,
-        and rebuilding the 32 × n matrix of a posture level cost more than its tasks' rows."""
-        key = (tuple(map(id, tasks)), n)
-        kept = self._task_matrices.get(key)
-        if kept is None:
-            name = "+".join(t.name for t in tasks)
-        else:
-            kept_jacobians, A, name = kept
-            if all(J is J_kept for J, J_kept in zip(jacobians, kept_jacobians)):
-                return A, name
-        single = len(jacobians) == 1
-        A = np.zeros((jacobians[0].shape[0] if single else sum(J.shape[0] for J in jacobians), n))
-        A[:, :self.model.nv] = jacobians[0] if single else np.vstack(jacobians)
+    def _stacked(self, tasks: list, jacobians: list[np.ndarray]) -> tuple[np.ndarray, str]:
+        """The rows of a level of several tasks, and its name. Kept (read-only) while every Jacobian is the
+        very array of the last step: the posture tasks' selections are constant."""
+        key = tuple(map(id, tasks))
+        kept = self._stacks.get(key)
+        if kept is not None and all(J is J_kept for J, J_kept in zip(jacobians, kept[0])):
+            return kept[1], kept[2]
+        A = np.vstack(jacobians)
         A.setflags(write=False)
-        self._task_matrices[key] = (jacobians, A, name)
-        return A, name
+        self._stacks[key] = (jacobians, A, "+".join(t.name for t in tasks))
+        return A, self._stacks[key][2]
 
-    def _joint_limit_level(self, state: State, n: int) -> Level:
+    def _joint_limit_level(self, state: State) -> Level:
         """q̈ of the actuated joints within JointLimits' bounds. (The torque limits are a level of their
         own below it: their rows have other units, and a pose whose torques cannot be held must not buy
         torque with joint speed.)"""
         lower, upper = self._joint_limits.bounds(state.q[7:], state.v[6:])
-        if n not in self._joint_rows:
-            nj = self.model.nv - 6
-            self._joint_rows[n] = np.zeros((nj, n))
-            self._joint_rows[n][np.arange(nj), np.arange(6, self.model.nv)] = 1.0
-        return Level(self._joint_rows[n], lower, upper, "joint limits")
+        return Level(self._joint_rows, lower, upper, "joint limits")
 
     # ----- the step -----
     def step(self, t: float, q: np.ndarray, v: np.ndarray) -> StepResult:

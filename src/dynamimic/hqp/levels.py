@@ -35,6 +35,10 @@ class Level:
     (05_09 at 5.2 s) where none need be. The answer is the same where both succeed (the slack QP's ε → 0
     limit); where the constrained solve fails, the level is solved as any other.
 
+    A may have fewer columns than the hierarchy has variables: its rows then act on the leading ones and
+    are zero on the others (the inverse dynamics' task rows, on q̈ and not on the contact forces, so
+    that they are not widened with zeros at every step).
+
     The shapes are checked here; the values (NaN or inf in A, NaN in the bounds, lb > ub, an impossible
     infinite bound) when a solver is given the level, which then raises HqpInputError naming it: the
     compiled cascade checks every level of every solve in one pass, where a check here cost the control
@@ -101,9 +105,17 @@ class Level:
     def rows(self) -> int:
         return self.A.shape[0]
 
+    def values(self, x: np.ndarray) -> np.ndarray:
+        """A x (x of the hierarchy's size, A's columns its leading ones)."""
+        return self.A @ x[:self.A.shape[1]]
+
+    def widened(self, n: int) -> np.ndarray:
+        """A on all n variables (zero columns added)."""
+        return self.A if self.A.shape[1] == n else np.hstack([self.A, np.zeros((self.rows, n - self.A.shape[1]))])
+
     def violation(self, x: np.ndarray) -> np.ndarray:
         """w: how much each row is violated at x (0 where it holds)."""
-        Ax = self.A @ x
+        Ax = self.values(x)
         return np.maximum(0.0, np.maximum(self.lb - Ax, Ax - self.ub))
 
     def rows_to_fix(self, x: np.ndarray) -> np.ndarray:
@@ -112,7 +124,7 @@ class Level:
         Both solvers hold these rows at their value for the levels below; the other rows stay
         inequalities. Violations under VIOLATED_TOL·(1 + |A x|) are QP round-off on an active row.
         """
-        return self.is_equality | (self.violation(x) > VIOLATED_TOL * (1.0 + np.abs(self.A @ x)))
+        return self.is_equality | (self.violation(x) > VIOLATED_TOL * (1.0 + np.abs(self.values(x))))
 
 
 @dataclass
@@ -158,16 +170,16 @@ def check_levels(levels: list[Level], n: int | None) -> int:
     the first level that fails)."""
     n = number_of_variables(levels, n)
     for k, lvl in enumerate(levels):
-        if lvl.A.shape[1] != n and lvl.rows:
-            raise HqpInputError(f"level {k} {lvl.name!r}: A has {lvl.A.shape[1]} columns, expected {n}")
+        if lvl.A.shape[1] > n and lvl.rows:
+            raise HqpInputError(f"level {k} {lvl.name!r}: A has {lvl.A.shape[1]} columns, expected at most {n}")
         lvl.check()
     return n
 
 
 def number_of_variables(levels: list[Level], n: int | None) -> int:
-    """n, or where it is None the columns of the first level with rows."""
+    """n, or where it is None the most columns of a level with rows (of the first level, where none has)."""
     if n is not None:
         return n
     if not levels:
         raise HqpInputError("no levels and no n: the number of variables is unknown")
-    return next((lvl.A.shape[1] for lvl in levels if lvl.rows), levels[0].A.shape[1])
+    return max((lvl.A.shape[1] for lvl in levels if lvl.rows), default=levels[0].A.shape[1])

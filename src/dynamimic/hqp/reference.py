@@ -27,13 +27,14 @@ class _Held:
         self.Ain, self.lo, self.hi = np.zeros((0, n)), np.zeros(0), np.zeros(0)
 
     def hold(self, level: Level, x: np.ndarray):
-        Ax = level.A @ x
+        A = level.widened(x.size)
+        Ax = A @ x
         fixed = level.rows_to_fix(x)
         keep = ~fixed
         tol = _HOLD_TOL * (1.0 + np.abs(Ax[keep]))
-        self.Aeq = np.vstack([self.Aeq, level.A[fixed]])
+        self.Aeq = np.vstack([self.Aeq, A[fixed]])
         self.veq = np.concatenate([self.veq, Ax[fixed]])
-        self.Ain = np.vstack([self.Ain, level.A[keep]])
+        self.Ain = np.vstack([self.Ain, A[keep]])
         self.lo = np.concatenate([self.lo, np.minimum(level.lb[keep] - tol, Ax[keep])])
         self.hi = np.concatenate([self.hi, np.maximum(level.ub[keep] + tol, Ax[keep])])
 
@@ -59,7 +60,7 @@ def solve_reference(levels: list[Level], n: int | None = None) -> Solution:
         pad = lambda M: np.hstack([M, np.zeros((M.shape[0], m))])
         H = np.diag(np.r_[np.zeros(n), np.ones(m)])
         A = pad(held.Aeq)
-        C = np.vstack([pad(held.Ain), np.hstack([level.A, -np.eye(m)])])
+        C = np.vstack([pad(held.Ain), np.hstack([level.widened(n), -np.eye(m)])])
         lo = np.concatenate([held.lo, level.lb])
         hi = np.concatenate([held.hi, level.ub])
         y, error = _proxqp(H, np.zeros(n + m), A, held.veq, C, lo, hi)

@@ -7,7 +7,7 @@
 // acceleration drift and placement (p, R), `rows` returns
 //   the dynamics' rows [M, −Σ Jᵀ G B · unit] on x = (q̈, ρ) (ρ the soles' force variables in their order,
 //     in units of `unit` N),
-//   the contacts' acceleration rows [J, 0] q̈ = rhs, per sole
+//   the contacts' acceleration rows J q̈ = rhs, per sole (on q̈ alone: the leading variables of x)
 //     rhs = −drift − kd J v − kp [p − p_anchor; log3(R R_anchorᵀ)],
 //   the torque-limit rows: the actuated rows of the dynamics in shares of each limit, τ_j / limit_j =
 //     scale_j (dyn_j x + b_j) within [−1, 1],
@@ -127,7 +127,7 @@ class PhysicalRows {
         std::vector<py::object> keep;
         const View M = view(M_in, nv_, nv_, "M must be nv × nv", keep);
         const Vec b = view(b_in, nv_, 1, "b must have nv entries", keep), v = view(v_in, nv_, 1, "v must have nv entries", keep);
-        RowMat dynamics(nv_, n_), contacts = RowMat::Zero(6 * c, n_);
+        RowMat dynamics(nv_, n_), contacts(6 * c, nv_);
         Vec rhs(6 * c);
         dynamics.leftCols(nv_) = M;
         py::list positions;
@@ -139,7 +139,7 @@ class PhysicalRows {
             const Vec drift = view(frame[1], 6, 1, "a sole's drift must have 6 entries", keep);
             const Vec3 p = view(frame[2], 3, 1, "a sole's p must have 3 entries", keep);
             const Mat3 R = view(frame[3], 3, 3, "a sole's R must be 3 × 3", keep);
-            contacts.block(6 * i, 0, 6, nv_) = J;
+            contacts.middleRows(6 * i, 6) = J;
             RowMat vertices;
             const Eigen::Index k = soles_[i].forces();
             soles_[i].fill(J, drift, p, R, v, unit_, rhs.segment(6 * i, 6), dynamics.middleCols(col, k), vertices);

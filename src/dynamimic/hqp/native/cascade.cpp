@@ -103,10 +103,21 @@ std::pair<Eigen::Index, Eigen::Index> nonzero_columns(const Eigen::Ref<const Row
     return {first, std::max(first, end)};
 }
 
+// The rows of a level's A (m × k, k <= n: zero on the variables from k on) that the mask keeps (all where
+// it is null), on all n variables.
+RowMat widened_rows(const double* a, int m, int k, int n, const bool* keep) {
+    const Eigen::Map<const RowMat> given(a, m, k);
+    RowMat out = RowMat::Zero(keep ? static_cast<int>(std::count(keep, keep + m, true)) : m, n);
+    for (int i = 0, j = 0; i < m; ++i)
+        if (!keep || keep[i]) out.row(j++).head(k) = given.row(i);
+    return out;
+}
+
 // The rows lb <= A x <= ub of one level, or those of them that a mask keeps (WorkingSetSolver's screening).
+// A may have k < n columns (Python's Level: rows on the leading variables only); it is then widened.
 struct Level {
     Mask kept;        // the mask of the rows solved with (empty: all)
-    RowMat storage;   // those rows, where the mask leaves some out
+    RowMat storage;   // those rows on all n variables, where the mask leaves some out or A is narrower
     Eigen::Map<const RowMat> A;
     Vec lb, ub;
     double damping;
@@ -116,11 +127,11 @@ struct Level {
     double abs_max;
     std::pair<Eigen::Index, Eigen::Index> cols;   // nonzero_columns(A), which every product with Z takes
 
-    Level(const double* a, int m, int n, const Eigen::Ref<const Vec>& lb_, const Eigen::Ref<const Vec>& ub_,
+    Level(const double* a, int m, int k, int n, const Eigen::Ref<const Vec>& lb_, const Eigen::Ref<const Vec>& ub_,
           double damping_, bool feasible_, const bool* keep)
         : kept(keep ? Mask(keep, keep + m) : Mask()),
-          storage(keep ? select_rows(Eigen::Map<const RowMat>(a, m, n), kept, true) : RowMat()),
-          A(keep ? storage.data() : a, keep ? storage.rows() : m, n),
+          storage(keep || k < n ? widened_rows(a, m, k, n, keep) : RowMat()),
+          A(keep || k < n ? storage.data() : a, keep || k < n ? storage.rows() : m, n),
           lb(keep ? select(lb_, kept, true) : Vec(lb_)), ub(keep ? select(ub_, kept, true) : Vec(ub_)),
           damping(damping_), feasible(feasible_), eq(A.rows()) {
         all_equality = true;
@@ -1106,6 +1117,7 @@ struct Hierarchy {
 
     size_t size() const { return As.size(); }
     int rows(size_t k) const { return static_cast<int>(lbs[k].size()); }
+    int columns(size_t k) const { return rows(k) ? static_cast<int>(As[k].shape(1)) : n; }   // <= n
 
     void check() const {
         const size_t count = size();
@@ -1113,7 +1125,7 @@ struct Hierarchy {
             throw std::invalid_argument("one entry per level is needed in every list");
         for (size_t k = 0; k < count; ++k) {
             const int m = rows(k);
-            if (As[k].ndim() != 2 || As[k].shape(0) != m || (m > 0 && As[k].shape(1) != n) || ubs[k].size() != m ||
+            if (As[k].ndim() != 2 || As[k].shape(0) != m || (m > 0 && As[k].shape(1) > n) || ubs[k].size() != m ||
                 level_problem(As[k].data(), As[k].size(), lbs[k].data(), ubs[k].data(), m).first)
                 throw LevelError("level " + std::to_string(k));
         }
@@ -1125,7 +1137,7 @@ struct Hierarchy {
         out.reserve(size());
         for (size_t k = 0; k < size(); ++k) {
             const int m = rows(k);
-            out.emplace_back(m ? As[k].data() : nullptr, m, n, Eigen::Map<const Vec>(lbs[k].data(), m),
+            out.emplace_back(m ? As[k].data() : nullptr, m, columns(k), n, Eigen::Map<const Vec>(lbs[k].data(), m),
                              Eigen::Map<const Vec>(ubs[k].data(), m), dampings[k], feasibles[k], keeps[k]);
         }
         return out;
@@ -1133,7 +1145,7 @@ struct Hierarchy {
 
     Vec values(size_t k, const Vec& x) const {   // A x over every row of level k
         const int m = rows(k);
-        return m ? Vec(Eigen::Map<const RowMat>(As[k].data(), m, n) * x) : Vec(0);
+        return m ? Vec(Eigen::Map<const RowMat>(As[k].data(), m, columns(k)) * x.head(columns(k))) : Vec(0);
     }
 
     // The answer, with the violation of every row (kept or not) at it, level after level in one array
