@@ -7,7 +7,7 @@ contacts, levels or solvers: the stack ranks them.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
@@ -28,6 +28,15 @@ class State:
     v: np.ndarray
     model: pin.Model
     data: pin.Data
+    _com: tuple | None = field(default=None, repr=False)   # see com
+
+    def com(self) -> tuple[list[float], list[float], list[float], np.ndarray]:
+        """(c, ċ, c̈ of q̈ = 0, J_com): the COM's position, velocity and drift as lists of 3 floats, and its
+        3 × nv Jacobian, read from the data once (every COM task of the step needs them)."""
+        if self._com is None:
+            data = self.data
+            self._com = (data.com[0].tolist(), data.vcom[0].tolist(), data.acom[0].tolist(), data.Jcom)
+        return self._com
 
 
 def derivative_gain(kp: float) -> float:
@@ -127,6 +136,7 @@ class ComTask:
         self.name = name
         self.mask = np.asarray(mask, dtype=bool)
         self._axes = contiguous_index(np.flatnonzero(self.mask))
+        self._axis_list = np.flatnonzero(self.mask).tolist()
         self.target = target
         self.kp, self.kd = kp, derivative_gain(kp)
 
@@ -141,10 +151,10 @@ class ComTask:
         the same operations in the same order as numpy's on the 1-3 axes (at ~1 µs a numpy operation,
         they took 12 µs; two COM tasks run at every step)."""
         c_ref, cd_ref, cdd_ref = target
-        data, axes, kp, kd = state.data, self._axes, self.kp, self.kd
-        c, cd, cdd = data.com[0][axes].tolist(), data.vcom[0][axes].tolist(), data.acom[0][axes].tolist()
-        rhs = [kd * (cd_ref[i] - cd[i]) + kp * (c_ref[i] - c[i]) + (cdd_ref[i] - cdd[i]) for i in range(len(c))]
-        return data.Jcom[axes], np.array(rhs)
+        c, cd, cdd, J = state.com()
+        kp, kd = self.kp, self.kd
+        rhs = [kd * (cd_ref[i] - cd[a]) + kp * (c_ref[i] - c[a]) + (cdd_ref[i] - cdd[a]) for i, a in enumerate(self._axis_list)]
+        return J[self._axes], np.array(rhs)
 
 
 def _wrap(angle: np.ndarray) -> np.ndarray:
