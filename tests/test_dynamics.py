@@ -522,3 +522,32 @@ def test_the_compiled_physical_rows_match_the_model_written_out(talos, friction)
         col += c.n_forces
     assert normal == pytest.approx(total, rel=1e-12)
     np.testing.assert_allclose(moment, about, rtol=1e-12)
+
+
+def test_the_reference_on_the_loop_grid_is_the_reference_evaluated_at_each_instant(talos):
+    """on_grid tabulates the targets for many of the loop's instants at once: the numbers are those of
+    one evaluation at each instant, to the bit, through the start blend and across the table's chunks,
+    and they are read-only as the others."""
+    from dataclasses import replace
+
+    from dynamimic.control.reference import GRID_CHUNK
+
+    base = held_posture(talos, 2.5)
+    q = base.q.copy()
+    q[:, 7:] += 0.1 * np.sin(np.outer(base.t, np.arange(1, talos.nq - 6)))   # every joint moving
+    start = q[0].copy()
+    start[7:] += 0.05
+    one_at_a_time, gridded = (ReferenceTrajectory(replace(base, q=q), talos) for _ in range(2))
+    for reference in (one_at_a_time, gridded):
+        reference.start_from(start)
+    gridded.on_grid(1e-3)
+    sole = talos.contacts[0].frame_id
+    for k in (0, 1, 250, 499, 500, 501, GRID_CHUNK - 1, GRID_CHUNK, GRID_CHUNK + 1, 2 * GRID_CHUNK + 400, 2500):
+        t = k * 1e-3
+        for target in (lambda r: r.joints(t), lambda r: r.com_state(t), lambda r: r.frame_state(sole, t)):
+            for a, b in zip(target(one_at_a_time), target(gridded)):
+                np.testing.assert_array_equal(a, b)
+        assert gridded.joints(t)[0] is gridded.joints(t)[0]   # read from the table
+        with pytest.raises(ValueError):
+            gridded.joints(t)[1][0] = 0.0
+    assert not np.array_equal(gridded.joints(0.25)[1], one_at_a_time._joints.state(0.25)[1])   # blended there

@@ -239,6 +239,7 @@ def run_inverse_dynamics(robot: RobotModel, reference: ReferenceTrajectory, stac
     # is a finite difference of the capture's first frames, not consistent with the soles' contacts.
     q = start_configuration(robot, reference, stack)
     reference.start_from(q)
+    reference.on_grid(options.dt)
     v = np.zeros(model.nv)
     out = {k: np.zeros((steps, d)) for k, d in (("q", model.nq), ("v", model.nv), ("a", model.nv),
                                                  ("tau", model.nv - 6), ("zmp", 3), ("com", 3))}

@@ -38,9 +38,13 @@ class ReferenceTrajectory:
         self.t = reference.t - reference.t[0]
         self.duration = float(self.t[-1])
         self._joints = Spline(self.t, reference.q[:, 7:])
+        self._joint_origin = (lambda: self._joints.value(0.0), lambda q: q[7:])   # (_origin's two ways)
         self._frames: dict[int, Spline] = {}
+        self._frame_origins: dict[int, tuple] = {}   # see _frame_origin
         self._com: Spline | None = None
-        self._memos: dict = {}   # see _memo
+        self._memos: dict = {}   # see _state
+        self._dt: float | None = None   # the loop's step: see on_grid
+        self._tables: dict = {}         # (target, chunk) -> its (x, ẋ, ẍ) at the chunk's instants
         # The loop starts at rest, a capture rarely does: over the first `start_blend` seconds every
         # target goes from its value in the start configuration to the reference,
         # x_b = x_start + s(t) (x(t) − x_start) with a minimum-jerk s, so targets start at rest where the
@@ -57,7 +61,13 @@ class ReferenceTrajectory:
         self._start_q = np.array(q, dtype=float)
         self._start_q[2] -= q[2] - self.configuration(0.0)[2]
         self._start_values = {}
-        self._memos = {}
+        self._memos, self._tables = {}, {}
+
+    def on_grid(self, dt: float) -> None:
+        """The loop's instants are k·dt: a target asked at one of them is then evaluated for GRID_CHUNK of
+        them at once (Spline.states) and read from that table. One at a time, in the loop, each target
+        cost ~15 µs a step: the solver's work between two steps evicts numpy's code from the caches."""
+        self._dt, self._tables = dt, {}
 
     def _origin(self, key, at_zero, of_start) -> np.ndarray:
         """The start blend's origin of one target: of_start(start configuration), or at_zero() (the
@@ -66,27 +76,53 @@ class ReferenceTrajectory:
             self._start_values[key] = at_zero() if self._start_q is None else of_start(self._start_q)
         return self._start_values[key]
 
-    def _memo(self, key, t: float, compute):
-        """One evaluation per target and t: several tasks of a step ask for the same (every posture group
-        for the joints, the balance and the height for the COM, a sole's position and orientation for
-        its frame). Read-only, being shared; the last few dozen kept."""
+    def _state(self, key, spline: "Spline", origin: tuple, t: float):
+        """(x, ẋ, ẍ) of one target at t (clipped to the clip): its spline blended from its start value
+        (`origin`: _origin's two ways to it) over the start blend. Read-only: several tasks of a step ask
+        for the same (every posture group for the joints, the balance and the height for the COM, a
+        sole's position and orientation for its frame). On the loop's grid (on_grid) from a table; at
+        other instants computed, the last few dozen kept."""
+        t = self._clip(t)
+        if self._dt is not None:
+            k = round(t / self._dt)
+            if k * self._dt == t:
+                chunk, i = divmod(k, GRID_CHUNK)
+                table = self._tables.get((key, chunk))
+                if table is None:
+                    table = self._tabulate(key, spline, origin, chunk)
+                return table[i]
         if (key, t) not in self._memos:
             if len(self._memos) >= 32:
                 self._memos.clear()
-            value = compute()
+            value = self.blend(t, self._origin(key, *origin), spline.state(t))
             for a in value:
                 a.setflags(write=False)
             self._memos[key, t] = value
         return self._memos[key, t]
+
+    def _tabulate(self, key, spline: "Spline", origin: tuple, chunk: int) -> list[tuple]:
+        """The target's (x, ẋ, ẍ) at each instant k·dt of one chunk of the grid, as _state computes it at
+        one (the views made here: a step then only picks its tuple)."""
+        if len(self._tables) >= 16:
+            self._tables.clear()
+        times = (np.arange(GRID_CHUNK) + chunk * GRID_CHUNK) * self._dt
+        x, xd, xdd = spline.states(np.minimum(times, self.duration))
+        blending = np.flatnonzero(times < self.start_blend)
+        if blending.size:
+            x0 = self._origin(key, *origin)
+            for i in blending.tolist():
+                x[i], xd[i], xdd[i] = self.blend(float(times[i]), x0, (x[i], xd[i], xdd[i]))
+        for a in (x, xd, xdd):
+            a.setflags(write=False)
+        table = self._tables[key, chunk] = list(zip(x, xd, xdd))
+        return table
 
     def _clip(self, t: float) -> float:
         return min(max(t, 0.0), self.duration)
 
     def joints(self, t: float):
         """(q*, q̇*, q̈*) of the actuated joints at time t (held constant outside the clip)."""
-        t = self._clip(t)
-        return self._memo("joints", t, lambda: self.blend(t, self._origin("joints", lambda: self._joints.value(0.0),
-                                                                          lambda q: q[7:]), self._joints.state(t)))
+        return self._state("joints", self._joints, self._joint_origin, t)
 
     def blend(self, t: float, x0, state):
         """(x, ẋ, ẍ) of a target blended from its start value x0 to `state` over the start blend."""
@@ -103,30 +139,34 @@ class ReferenceTrajectory:
         """x_o(t) of one frame: a spline of (x, y, z, roll, pitch, yaw) over the reference samples."""
         if frame_id not in self._frames:
             self._frames[frame_id] = Spline(self.t, _frame_poses(self.robot, self.reference.q, frame_id))
+            self._frame_origins[frame_id] = self._frame_origin(frame_id)
         return self._frames[frame_id]
 
     def com_state(self, t: float):
         """(c, ċ, c̈) of the reference's centre of mass at t (splined over the samples)."""
         if self._com is None:
             self._com = Spline(self.t, _com_positions(self.robot, self.reference.q))
-        t = self._clip(t)
-        return self._memo("com", t, lambda: self.blend(t, self._origin("com", lambda: self._com.value(0.0),
-                                                                       lambda q: _com_positions(self.robot, q[None])[0]),
-                                                       self._com.state(t)))
+            self._com_origin = (lambda: self._com.value(0.0), lambda q: _com_positions(self.robot, q[None])[0])
+        return self._state("com", self._com, self._com_origin, t)
 
     def frame_state(self, frame_id: int, t: float):
         """(x_o, ẋ_o, ẍ_o) at t, 6-vectors (position, roll-pitch-yaw)."""
-        s = self.frame(frame_id)
-        t = self._clip(t)
+        return self._state(("frame", frame_id), self.frame(frame_id), self._frame_origins[frame_id], t)
 
-        def pose_at_start(q):   # its roll-pitch-yaw unwrapped next to the spline's
+    def _frame_origin(self, frame_id: int) -> tuple:
+        """_origin's two ways to a frame's start pose, its roll-pitch-yaw unwrapped next to the spline's."""
+        s = self.frame(frame_id)
+
+        def pose_at_start(q):
             at_zero = s.value(0.0)
             pose = _frame_poses(self.robot, q[None], frame_id)[0]
             pose[3:] = at_zero[3:] + (pose[3:] - at_zero[3:] + np.pi) % (2 * np.pi) - np.pi
             return pose
 
-        return self._memo(("frame", frame_id), t, lambda: self.blend(
-            t, self._origin(("frame", frame_id), lambda: s.value(0.0), pose_at_start), s.state(t)))
+        return lambda: s.value(0.0), pose_at_start
+
+
+GRID_CHUNK = 1000   # instants of the loop's grid evaluated at once (ReferenceTrajectory.on_grid)
 
 
 def min_jerk_blend(t: float, duration: float, x0, state):
@@ -140,18 +180,15 @@ def min_jerk_blend(t: float, duration: float, x0, state):
 
 class Spline:
     """A C² cubic spline through samples (scipy's CubicSpline, not-a-knot ends) whose value and first two
-    derivatives come from one interval lookup and one small product: the loop asks for all three at every
-    step, and three scipy calls cost more than the rest of a posture task (so did the 13 numpy operations
-    of Horner's rule on the 44 joints: 34 µs, against ~5 µs for the product)."""
+    derivatives come from one interval lookup and Horner's rule, at one instant or at many at once
+    (`states`: the same operations element by element, so the same numbers)."""
 
     def __init__(self, t: np.ndarray, values: np.ndarray):
         spline = CubicSpline(t, values, axis=0)
+        self._breaks = spline.x
         self.breaks = spline.x.tolist()   # for bisect: np.searchsorted costs ~4 µs a call
         # (segments, 4, dims): c0 (t − t_k)³ + c1 (t − t_k)² + c2 (t − t_k) + c3, a segment's block contiguous
         self.coef = np.ascontiguousarray(np.moveaxis(spline.c, 1, 0))
-        self._powers = np.zeros((3, 4))   # filled per call: the rows of (x, ẋ, ẍ) in the powers of h
-        self._powers[0, 3] = self._powers[1, 2] = 1.0
-        self._powers[2, 1] = 2.0
 
     def _segment(self, t: float):
         k = min(max(bisect.bisect_right(self.breaks, t) - 1, 0), len(self.coef) - 1)
@@ -164,12 +201,17 @@ class Spline:
     def state(self, t: float):
         """(x, ẋ, ẍ) at t."""
         c, h = self._segment(t)
-        P = self._powers
-        P[0, 0], P[0, 1], P[0, 2] = h * h * h, h * h, h
-        P[1, 0], P[1, 1] = 3.0 * h * h, 2.0 * h
-        P[2, 0] = 6.0 * h
-        x, xd, xdd = P.dot(c)   # (ndarray.dot: @ costs 1.5 µs more on these small arrays)
-        return x, xd, xdd
+        return _horner(c[0], c[1], c[2], c[3], h)
+
+    def states(self, t: np.ndarray):
+        """(x, ẋ, ẍ) at each instant of t, rows of (len(t), dims) arrays."""
+        k = np.clip(np.searchsorted(self._breaks, t, side="right") - 1, 0, len(self.coef) - 1)
+        c = self.coef[k]
+        return _horner(c[:, 0], c[:, 1], c[:, 2], c[:, 3], (t - self._breaks[k])[:, None])
+
+
+def _horner(c0, c1, c2, c3, h):
+    return ((c0 * h + c1) * h + c2) * h + c3, (3.0 * c0 * h + 2.0 * c1) * h + c2, 6.0 * c0 * h + 2.0 * c1
 
 
 def standing_reference(robot: RobotModel, duration: float, fs: float = 100.0) -> ReferenceMotion:
