@@ -16,6 +16,7 @@ from ..io import write_npz
 from ..robot.model import RobotModel
 from .balance import BalanceTask, height_target, over_the_soles
 from .contacts import flat_on_floor
+from ._rows import largest_excess
 from .inverse_dynamics import PHYSICAL_TOL, DynamicsOptions, InverseDynamics
 from .reference import ReferenceTrajectory
 from .stack import ContactSchedule, Stack, WhileSwinging
@@ -261,7 +262,7 @@ def run_inverse_dynamics(robot: RobotModel, reference: ReferenceTrajectory, stac
                                   "physical step exists for the stack here")
         failures += not res.solution.ok
         out["q"][k], out["v"][k], out["a"][k], out["tau"][k] = q, v, res.a, res.tau
-        out["com"][k] = idyn.data.com[0]
+        out["com"][k] = idyn.state.com()[0]
         for frame, f in res.forces.items():
             j = frames.index(frame)
             active[k, j] = True
@@ -288,6 +289,7 @@ class Performability:
         limits = robot.model.effortLimit[6:]
         self.names = robot.actuated_joint_names
         self.limits = np.where(limits > 0, limits, np.inf) if options.torque_limits else np.full(len(limits), np.inf)
+        self._lowest = -self.limits
         self.over = np.zeros(len(limits), dtype=int)   # consecutive steps over the limit, per joint
         self.any_over = False
         self.span = max(1, int(round(TORQUE_EXCESS_SPAN / options.dt)))
@@ -295,22 +297,20 @@ class Performability:
         self.position_limits = (model.lowerPositionLimit[7:], model.upperPositionLimit[7:]) if options.joint_limits else None
 
     def check(self, t: float, res, idyn: InverseDynamics) -> None:
-        # (cheap where nothing is wrong: the reductions pick the joint or sole only to say which)
-        ratio = np.abs(res.tau) / self.limits
-        if ratio.max() > 1.0 or self.any_over:
-            self.over = np.where(ratio > 1.0, self.over + 1, 0)
+        # (cheap where nothing is wrong: one compiled pass a check, the joint or sole picked only to say which)
+        if largest_excess(res.tau, self._lowest, self.limits)[0] > 0.0 or self.any_over:
+            self.over = np.where(np.abs(res.tau) > self.limits, self.over + 1, 0)
             self.any_over = bool(self.over.any())
         if self.any_over and self.over.max() >= self.span:
             j = int(np.argmax(self.over))
             raise DivergenceError(t, f"at t = {t:.3f} s {self.names[j]} has needed more than its torque limit "
-                                  f"for {TORQUE_EXCESS_SPAN * 1e3:.0f} ms ({res.tau[j]:.0f} N.m, {ratio[j]:.1f} times "
-                                  "it): the stack could not keep the motion performable")
+                                  f"for {TORQUE_EXCESS_SPAN * 1e3:.0f} ms ({res.tau[j]:.0f} N.m, "
+                                  f"{abs(res.tau[j]) / self.limits[j]:.1f} times it): the stack could not keep the "
+                                  "motion performable")
         if self.position_limits is not None:
-            q = idyn.state.q[7:]
-            excess = np.maximum(self.position_limits[0] - q, q - self.position_limits[1])
-            if excess.max() > MAX_LIMIT_EXCESS:
-                j = int(np.argmax(excess))
-                raise DivergenceError(t, f"at t = {t:.3f} s {self.names[j]} is {excess[j] * 1e3:.0f} mrad beyond its position "
+            excess, j = largest_excess(idyn.state.q[7:], *self.position_limits)
+            if excess > MAX_LIMIT_EXCESS:
+                raise DivergenceError(t, f"at t = {t:.3f} s {self.names[j]} is {excess * 1e3:.0f} mrad beyond its position "
                                       "limit: the stack could not keep the motion performable")
         for frame, contact in idyn.active.items():
             x, y, z = idyn.data.oMf[contact.surface.frame_id].translation.tolist()

@@ -20,6 +20,8 @@
 // says what they are). Written as numpy evaluates them, operation for operation, and compiled without
 // contraction into fused multiply-adds (setup.py), so that the bounds are the same to the bit; min and
 // max let a NaN through, as numpy's do, for the level check to find.
+//
+// largest_excess: how far some values leave their bounds at most, for the loop's checks.
 
 #include <pybind11/eigen.h>
 #include <pybind11/pybind11.h>
@@ -245,6 +247,24 @@ class JointLimits {
     double deceleration_, dt_;
 };
 
+// The most by which values leave [lo, hi] (the largest of lo_i − v_i and v_i − hi_i: negative where every
+// value lies inside) and at which entry: the loop's limit checks of every step (loop.Performability), in
+// one call where numpy took four operations each.
+py::tuple largest_excess(const Eigen::Ref<const Vec>& values, const Eigen::Ref<const Vec>& lo, const Eigen::Ref<const Vec>& hi) {
+    if (lo.size() != values.size() || hi.size() != values.size())
+        throw std::invalid_argument("largest_excess: values, lo and hi differ in size");
+    double largest = -INFINITY;
+    Eigen::Index at = 0;
+    for (Eigen::Index i = 0; i < values.size(); ++i) {
+        const double excess = std::max(lo[i] - values[i], values[i] - hi[i]);
+        if (excess > largest) {
+            largest = excess;
+            at = i;
+        }
+    }
+    return py::make_tuple(largest, at);
+}
+
 }  // namespace
 
 PYBIND11_MODULE(_rows, m) {
@@ -260,6 +280,7 @@ PYBIND11_MODULE(_rows, m) {
         .def("rows", &PhysicalRows::rows, py::arg("M"), py::arg("b"), py::arg("v"), py::arg("frames"))
         .def("outcome", &PhysicalRows::outcome, py::arg("dynamics"), py::arg("b"), py::arg("x"), py::arg("positions"));
     m.def("braking_bound", &braking_bound, py::arg("distance"), py::arg("v"), py::arg("deceleration"), py::arg("dt"));
+    m.def("largest_excess", &largest_excess, py::arg("values"), py::arg("lo"), py::arg("hi"));
     py::class_<JointLimits>(m, "JointLimits")
         .def(py::init<const Vec&, const Vec&, const Vec&, double, double>(), py::arg("lower"), py::arg("upper"),
              py::arg("velocity"), py::arg("deceleration"), py::arg("dt"))
