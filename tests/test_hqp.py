@@ -290,6 +290,34 @@ def test_working_set_screening_gives_the_full_hierarchys_answer():
             np.testing.assert_allclose(fast.slack_norms, full.slack_norms, atol=MIXED_REL_TOL * scale)
 
 
+def test_warm_started_qps_give_the_cold_answers_in_fewer_iterations():
+    """WorkingSetSolver starts each level's QP from the rows active at the same QP's last answer: over a
+    slowly drifting sequence whose answers hold 10-20 bounds active, its answers are those of the same
+    solver started cold, in fewer daqp iterations."""
+    from dynamimic.hqp import WorkingSetSolver
+
+    rng = np.random.default_rng(3)
+    n = 30
+    A, B = rng.standard_normal((20, n)), rng.standard_normal((3, n))
+    b0 = 3.0 * rng.standard_normal(20)
+    warm, cold = WorkingSetSolver(), WorkingSetSolver(warm_start=False)
+    iterations = {"warm": 0, "cold": 0}
+    active = []
+    for step in range(40):
+        drift = 0.02 * step * np.sin(np.arange(20) + 0.1 * step)
+        levels = [Level(np.eye(n), np.zeros(n), np.full(n, np.inf), "bounds"),
+                  Level.equality(B, np.ones(3), "few rows"),                       # the slack QP's site
+                  Level.equality(A, b0 + drift, "many rows", damping=0.03)]         # the least-distance one
+        hot, fresh = warm.solve(levels, n), cold.solve(levels, n)
+        assert hot.ok and fresh.ok
+        np.testing.assert_allclose(hot.x, fresh.x, rtol=0, atol=1e-8)
+        iterations["warm"] += hot.info["qp_iterations"]
+        iterations["cold"] += fresh.info["qp_iterations"]
+        active.append(int((hot.x < 1e-9).sum()))
+    assert 10 <= np.median(active) <= 25
+    assert iterations["warm"] < 0.6 * iterations["cold"], iterations
+
+
 def test_damped_level_is_damped_least_squares_in_the_free_space():
     """Level.damping λ: the level minimises ‖A x − b‖² + λ²‖Δx‖² over what the levels above leave
     free (closed form through the nullspace basis), and holds its rows at the values reached."""

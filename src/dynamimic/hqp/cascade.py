@@ -78,13 +78,14 @@ def solve(levels: list[Level], n: int | None = None) -> Solution:
     return _solution(out)
 
 
-def solve_screened(levels: list[Level], n: int, previous: list[np.ndarray | None],
-                   max_rounds: int) -> tuple[Solution, list[np.ndarray | None]]:
+def solve_screened(levels: list[Level], n: int, previous: list[np.ndarray | None], max_rounds: int,
+                   warm: _cascade.WarmStarts) -> tuple[Solution, list[np.ndarray | None]]:
     """The cascade with inequality rows screened out (WorkingSetSolver, screening.py): `previous` gives
-    per level the rows active at the last solve, or None. Returns the full hierarchy's answer and, per
-    screened level (one with an inequality row), the rows active at it (empty after a failure)."""
+    per level the rows active at the last solve, or None; `warm`, the rows active at its QPs, which start
+    daqp (native/cascade.cpp, WarmStarts). Returns the full hierarchy's answer and, per screened level (one
+    with an inequality row), the rows active at it (empty after a failure)."""
     out = _checked(levels, n, _cascade.screened_solve, *_arguments(levels), previous, n, max_rounds,
-                   _interior_point, *_settings())
+                   _interior_point, *_settings(), warm)
     solution = _solution(out)
     solution.info["screening_rounds"] = out["rounds"]
     return solution, out["active"]
@@ -110,7 +111,8 @@ def _settings() -> tuple:
 
 
 def _solution(out: dict) -> Solution:
-    info = {key: out[key] for key in ("qp_solves", "fallbacks", "least_distance", "repaired", "least_norm", "split")}
+    info = {key: out[key] for key in ("qp_solves", "qp_iterations", "fallbacks", "least_distance", "repaired",
+                                      "least_norm", "split")}
     failed = out["failed_level"]
     status, message = "optimal", ""
     if failed is not None:

@@ -3,7 +3,9 @@
 In a control loop most inequality rows (unilaterality, friction, torque and joint limits) are far from
 their bounds. `WorkingSetSolver` solves the hierarchy with only the inequality rows that were active at
 the previous solve, then checks every dropped row at the solution and re-solves with the violated ones
-added, until none is violated. The answer is the full hierarchy's: if x is lexicographically optimal
+added, until none is violated. Each level's QPs start daqp from the rows active at the same QPs' answers
+of the previous solve (native/cascade.cpp, WarmStarts): it then finds in a few iterations the working set
+it built in tens. The answer is the full hierarchy's: if x is lexicographically optimal
 for a hierarchy with fewer rows and satisfies the dropped ones, it is optimal for the full one (each
 level's optimal set over the larger feasible set contains x, and the dropped rows add no slack at x).
 """
@@ -12,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import _cascade
 from .cascade import solve_screened
 from .levels import Level, Solution
 
@@ -23,14 +26,17 @@ class WorkingSetSolver:
     back, every row after `max_rounds` rounds, and a screened solve that fails is redone on every row
     with the PIQP fallback."""
 
-    def __init__(self, max_rounds: int = 8):
+    def __init__(self, max_rounds: int = 8, warm_start: bool = True):
         self.max_rounds = max_rounds
+        self.warm_start = warm_start
         self._keep: dict[tuple[str, int], np.ndarray] = {}
+        self._warm = _cascade.WarmStarts()   # the rows active at the last solve's QPs, which start daqp
 
     def solve(self, levels: list[Level], n: int) -> Solution:
         # (only levels with inequality rows are screened, their equality rows always in)
         previous = [self._keep.get((lvl.name, lvl.rows)) for lvl in levels]
-        sol, active = solve_screened(levels, n, previous, self.max_rounds)
+        warm = self._warm if self.warm_start else _cascade.WarmStarts()
+        sol, active = solve_screened(levels, n, previous, self.max_rounds, warm)
         for lvl, rows in zip(levels, active):
             if rows is not None:
                 self._keep[(lvl.name, lvl.rows)] = rows

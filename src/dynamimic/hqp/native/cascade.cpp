@@ -20,6 +20,7 @@
 #include <map>
 #include <optional>
 #include <string>
+#include <unordered_map>
 #include <vector>
 
 #include "daqp_abi.h"
@@ -57,6 +58,7 @@ daqp_default_settings_fn daqp_default_settings = nullptr;
 // Seconds spent in daqp and in the factorisations (QR, Cholesky, reflectors), for bench/step.py.
 struct Timing {
     double daqp = 0.0, factorisations = 0.0;
+    long iterations = 0;   // daqp's, summed (a solve reports its own: Result::count)
 } timing;
 
 class Timed {
@@ -103,6 +105,10 @@ std::pair<Eigen::Index, Eigen::Index> nonzero_columns(const Eigen::Ref<const Row
     return {first, std::max(first, end)};
 }
 
+// A row's tag, for warm starts (see daqp_solve): its level and its row there before screening.
+constexpr long NO_TAG = -1;
+long row_tag(int level, int row) { return (static_cast<long>(level) << 20) | row; }
+
 // The rows of a level's A (m × k, k <= n: zero on the variables from k on) that the mask keeps (all where
 // it is null), on all n variables.
 RowMat widened_rows(const double* a, int m, int k, int n, const bool* keep) {
@@ -126,8 +132,10 @@ struct Level {
     bool all_equality;
     double abs_max;
     std::pair<Eigen::Index, Eigen::Index> cols;   // nonzero_columns(A), which every product with Z takes
+    int index;                   // in the hierarchy
+    std::vector<int> original;   // per row, its row in the level before screening
 
-    Level(const double* a, int m, int k, int n, const Eigen::Ref<const Vec>& lb_, const Eigen::Ref<const Vec>& ub_,
+    Level(int index_, const double* a, int m, int k, int n, const Eigen::Ref<const Vec>& lb_, const Eigen::Ref<const Vec>& ub_,
           double damping_, bool feasible_, const bool* keep)
         : kept(keep ? Mask(keep, keep + m) : Mask()),
           storage(keep || k < n ? widened_rows(a, m, k, n, keep) : RowMat()),
@@ -141,7 +149,11 @@ struct Level {
         }
         abs_max = rows() ? A.cwiseAbs().maxCoeff() : 0.0;
         cols = nonzero_columns(A);
+        index = index_;
+        for (int i = 0; i < m; ++i)
+            if (!keep || keep[i]) original.push_back(i);
     }
+    long tag(int row) const { return row_tag(index, original[row]); }
     int rows() const { return static_cast<int>(A.rows()); }
 
     Vec violation(const Vec& x) const {
@@ -169,10 +181,34 @@ bool within(const Vec& Ax, const Vec& lo, const Vec& hi, double tol_relative = 1
 // ---------------------------------------------------------------------------------------------------
 // daqp
 
-// min ½ yᵀH y + fᵀy s.t. blower <= [y_0..y_{ms−1}; A y] <= bupper; sense is daqp's (it writes it).
-// lam, where given, gets the multipliers (non-zero on the rows daqp's answer holds at a bound).
+// Warm starts. The QP of one level (at one call site) at one control step starts daqp from the rows that
+// were active at the same QP's answer at the step before, a row known by its tag (its level and its row
+// there, before screening; NO_TAG: none): daqp then adds them first, one update of its factorisation
+// each, where it would find them one at a time, each a pass over every row. On 05_02 a posture QP took
+// 26 iterations, 8 so started. Where the start fails (its rows dependent), daqp starts again from none.
+constexpr int DAQP_ACTIVE = 1, DAQP_LOWER = 2, DAQP_IMMUTABLE = 4;   // daqp's sense bits
+
+using WarmEntry = std::unordered_map<long, bool>;   // the tags of the rows active at the last answer -> at the lower bound
+
+// A WorkingSetSolver's memory of the active rows, per level and call site.
+class WarmStarts {
+  public:
+    WarmEntry& entry(int level, int site) { return entries_[{level, site}]; }
+
+  private:
+    std::map<std::pair<int, int>, WarmEntry> entries_;
+};
+
+struct Warm {
+    const std::vector<long>& tags;   // per row of the QP (the simple bounds first)
+    WarmEntry& entry;
+};
+
+// min ½ yᵀH y + fᵀy s.t. blower <= [y_0..y_{ms−1}; A y] <= bupper; sense is daqp's (equalities marked).
+// lam, where given, gets the multipliers (non-zero on the rows daqp's answer holds at a bound). With
+// `warm`, started from the rows of its entry, which then gets this answer's active rows.
 int daqp_solve(Mat& H, Vec& f, RowMat& A, Vec& bupper, Vec& blower, std::vector<int>& sense, double primal_tol,
-               Vec& y, int ms = 0, Vec* lam_out = nullptr) {
+               Vec& y, int ms = 0, Vec* lam_out = nullptr, Warm* warm = nullptr) {
     Timed timed(timing.daqp);
     const int n = static_cast<int>(H.rows()), m = static_cast<int>(bupper.size());
     y.resize(n);
@@ -186,7 +222,28 @@ int daqp_solve(Mat& H, Vec& f, RowMat& A, Vec& bupper, Vec& blower, std::vector<
     daqp_default_settings(&settings);
     settings.primal_tol = primal_tol;
     DAQPResult res{y.data(), lam.data(), 0, 0, 0, 0, 0, 0, 0};
+    const std::vector<int> cold = sense;
+    bool started = false;
+    if (warm)
+        for (int i = 0; i < m; ++i) {
+            const auto found = warm->tags[i] == NO_TAG ? warm->entry.end() : warm->entry.find(warm->tags[i]);
+            if (found == warm->entry.end() || (sense[i] & DAQP_IMMUTABLE)) continue;
+            sense[i] |= DAQP_ACTIVE | (found->second ? DAQP_LOWER : 0);
+            started = true;
+        }
     daqp_quadprog(&res, &qp, &settings);
+    timing.iterations += res.iter;
+    if (started && res.exitflag < 1) {
+        sense = cold;
+        daqp_quadprog(&res, &qp, &settings);
+        timing.iterations += res.iter;
+    }
+    sense = cold;   // (as given: the ladders reuse it)
+    if (warm && res.exitflag >= 1) {
+        warm->entry.clear();
+        for (int i = 0; i < m; ++i)
+            if (lam[i] != 0.0 && warm->tags[i] != NO_TAG && !(cold[i] & DAQP_IMMUTABLE)) warm->entry[warm->tags[i]] = lam[i] < 0.0;
+    }
     return res.exitflag;
 }
 
@@ -585,14 +642,19 @@ class Subspace {
             hi = select(hi, live, true);
             row_norms_ = select(row_norms_, live, true);
             AinZ = select_rows(AinZ, live, true);
+            std::vector<long> tags;
+            for (size_t i = 0; i < live.size(); ++i)
+                if (live[i]) tags.push_back(tags_[i]);
+            tags_ = std::move(tags);
         }
         AinZ_ = std::move(AinZ);
     }
 
     // Hold rows that x0 satisfies; bounds widen by round-off and, where a QP left x0 a hair outside,
     // up to x0, so that z = 0 stays feasible for every later level.
-    void hold_inequalities(const RowMat& A, const Vec& lb, const Vec& ub) {
+    void hold_inequalities(const RowMat& A, const Vec& lb, const Vec& ub, const std::vector<long>& tags) {
         if (A.rows() == 0) return;
+        tags_.insert(tags_.end(), tags.begin(), tags.end());
         Vec Ax = A * x0;
         const Eigen::Index k = Ain.rows(), m = A.rows();
         Ain.conservativeResize(k + m, Eigen::NoChange);
@@ -612,7 +674,10 @@ class Subspace {
     // A level's rows after it is solved: those marked `fixed` keep their value (through the nullspace),
     // the others are held as inequalities.
     void hold_and_fix(const Level& level, const Mask& fixed) {
-        hold_inequalities(select_rows(level.A, fixed, false), select(level.lb, fixed, false), select(level.ub, fixed, false));
+        std::vector<long> tags;
+        for (int i = 0; i < level.rows(); ++i)
+            if (!fixed[i]) tags.push_back(level.tag(i));
+        hold_inequalities(select_rows(level.A, fixed, false), select(level.lb, fixed, false), select(level.ub, fixed, false), tags);
         fix_rows(select_rows(level.A, fixed, true));
     }
 
@@ -628,11 +693,12 @@ class Subspace {
     struct Held {
         RowMat A;
         Vec lo, hi;
+        const std::vector<long>& tags;   // per row, its tag (warm starts)
     };
     Held held_rows() {
         if (!AinZ_) AinZ_ = on_free(Ain);
         Vec Ah0 = Ain * x0;
-        return {RowMat(*AinZ_), (lo - Ah0).cwiseMax(-BIG), (hi - Ah0).cwiseMin(BIG)};
+        return {RowMat(*AinZ_), (lo - Ah0).cwiseMax(-BIG), (hi - Ah0).cwiseMin(BIG), tags_};
     }
 
     bool held_satisfied(const Vec& x) const {
@@ -658,6 +724,7 @@ class Subspace {
 
   private:
     Vec row_norms_;
+    std::vector<long> tags_;    // per held row, its tag (warm starts)
     std::optional<Mat> AinZ_;   // Ain Z, kept until Ain or Z changes
 };
 
@@ -672,19 +739,40 @@ struct Options {
     int ldp_min_rows;
     std::vector<int> failing_levels;   // tests: levels whose QPs are made to fail
     DaqpFault daqp_fault;              // tests: what daqp's level QPs are made to do
+    WarmStarts* warm = nullptr;        // a WorkingSetSolver's (screened_solve), else none
+
+    // The warm start of a QP of `level` at call `site` over rows with these tags (none without WarmStarts).
+    std::optional<Warm> warm_start(int level, int site, const std::vector<long>& tags) const {
+        if (!warm) return std::nullopt;
+        return Warm{tags, warm->entry(level, site)};
+    }
 };
+
+// Call sites of daqp with warm starts (WarmStarts' entries)
+enum Site { LEAST_DISTANCE = 1, SLACK_QP = 2, CONSTRAINED = 3, LEAST_NORM = 4 };
+
+// The tags of a QP's rows: `first` untagged ones (simple bounds), then a level's rows (`level`, or none),
+// then the held rows.
+std::vector<long> qp_tags(int first, const Level* level, const std::vector<long>& held) {
+    std::vector<long> tags(first, NO_TAG);
+    if (level)
+        for (int i = 0; i < level->rows(); ++i) tags.push_back(level->tag(i));
+    tags.insert(tags.end(), held.begin(), held.end());
+    return tags;
+}
 
 // daqp on a level's QP. Tests (cascade.SIMULATED_DAQP_FAULT) make it fail as it does at degenerate vertices:
 // an answer that breaks rows (NaN here, its multipliers kept) or "infeasible".
 int level_daqp(const Options& opt, Mat& H, Vec& f, RowMat& A, Vec& hi, Vec& lo, std::vector<int>& sense,
-               double tol, Vec& y, Vec* lam) {
-    int flag = daqp_solve(H, f, A, hi, lo, sense, tol, y, 0, lam);
+               double tol, Vec& y, Vec* lam, std::optional<Warm>& warm) {
+    int flag = daqp_solve(H, f, A, hi, lo, sense, tol, y, 0, lam, warm ? &*warm : nullptr);
     if (opt.daqp_fault == DaqpFault::broken_answer) y.setConstant(std::nan(""));
     return opt.daqp_fault == DaqpFault::infeasible ? -1 : flag;
 }
 
 struct Counters {
     int qp_solves = 0, fallbacks = 0, least_distance = 0, repaired = 0;
+    long qp_iterations = 0;   // daqp's
 };
 
 // min ½‖C z − d‖² + ½μ‖z‖² (μ > 0) without the held rows: the Cholesky factor R of CᵀC + μI and the
@@ -736,7 +824,7 @@ class DampedLeastSquares {
 // and z* the unconstrained minimiser (`unconstrained`, where the level has it already), u = R (z − z*)
 // gives daqp H = I and the held rows only.
 std::optional<Vec> eliminated_qp(Subspace& space, const Mat& C, const Vec& d, double mu, const Options& opt,
-                                 Counters& count, const DampedLeastSquares* unconstrained = nullptr) {
+                                 Counters& count, const DampedLeastSquares* unconstrained = nullptr, int level = -1) {
     std::optional<DampedLeastSquares> own;
     if (!unconstrained) unconstrained = &own.emplace(C, d, mu);
     if (!unconstrained->ok) return std::nullopt;
@@ -754,7 +842,9 @@ std::optional<Vec> eliminated_qp(Subspace& space, const Mat& C, const Vec& d, do
     Vec hi = (held.hi - shift).cwiseMin(BIG), lo = (held.lo - shift).cwiseMax(-BIG);
     Mat I = Mat::Identity(r, r);
     Vec f = Vec::Zero(r), u, lam;
-    const bool answered = level_daqp(opt, I, f, M, hi, lo, sense, 1e-10, u, &lam) >= 1;
+    const std::vector<long> tags = qp_tags(0, nullptr, held.tags);
+    std::optional<Warm> warm = level >= 0 ? opt.warm_start(level, LEAST_DISTANCE, tags) : std::nullopt;
+    const bool answered = level_daqp(opt, I, f, M, hi, lo, sense, 1e-10, u, &lam, warm) >= 1;
     Vec z = z_star + R.solve(u);
     if (answered && within(held.A * z, held.lo, held.hi)) return z;
     // z = 0 meets every held row: u = −R z*
@@ -817,7 +907,8 @@ LevelAnswer level_qp(Subspace& space, const Level& level, const Mat& C, const Op
     const int r = space.free(), m = level.rows();
     Vec Ax0 = level.A * space.x0;
     if (least_distance_level(level, opt)) {
-        if (auto z = eliminated_qp(space, C, level.lb - Ax0, level.damping * level.damping, opt, count, unconstrained)) {
+        if (auto z = eliminated_qp(space, C, level.lb - Ax0, level.damping * level.damping, opt, count, unconstrained,
+                                   level.index)) {
             ++count.least_distance;
             return {z, 1};
         }
@@ -836,12 +927,14 @@ LevelAnswer level_qp(Subspace& space, const Level& level, const Mat& C, const Op
     std::vector<int> sense = equality_sense(lo, hi);   // reused across the ladder, as daqp leaves it
     Mat H = Mat::Identity(cols, cols);
     Vec f = Vec::Zero(cols), y, lam;
+    const std::vector<long> tags = qp_tags(0, &level, held.tags);
+    std::optional<Warm> warm = opt.warm_start(level.index, SLACK_QP, tags);
     int exitflag = -1;
     bool first = true;
     for (const auto& [eps, tol] : QP_LADDER) {
         const double weight = std::max(eps, level.damping * level.damping);
         H.diagonal().head(r).setConstant(weight);
-        exitflag = level_daqp(opt, H, f, Aqp, hi, lo, sense, tol, y, &lam);
+        exitflag = level_daqp(opt, H, f, Aqp, hi, lo, sense, tol, y, &lam, warm);
         if (exitflag >= 1 && within(Aqp * y, lo, hi)) return {Vec(y.head(r)), exitflag};
         if (first) {   // the exact QP (the first rung's) where daqp's answer breaks rows or it gave none
             if (auto z = repaired_level_qp(Aqp, lo, hi, r, weight, exitflag >= 1 ? &lam : nullptr)) {
@@ -861,7 +954,7 @@ LevelAnswer level_qp(Subspace& space, const Level& level, const Mat& C, const Op
 }
 
 // min ½‖z‖² s.t. the level's rows and the held ones as constraints (a level known feasible).
-std::optional<Vec> constrained_point(Subspace& space, const Level& level) {
+std::optional<Vec> constrained_point(Subspace& space, const Level& level, const Options& opt) {
     Mat C = space.on_free(level);
     Vec Ax0 = level.A * space.x0;
     const int m = level.rows();
@@ -879,7 +972,11 @@ std::optional<Vec> constrained_point(Subspace& space, const Level& level) {
     const int r = space.free();
     Mat I = Mat::Identity(r, r);
     Vec f = Vec::Zero(r), z;
-    if (daqp_solve(I, f, A, hi, lo, sense, 1e-10, z) < 1 || !within(A * z, lo, hi, FEASIBILITY_TOL)) return std::nullopt;
+    const std::vector<long> tags = qp_tags(0, &level, held.tags);
+    std::optional<Warm> warm = opt.warm_start(level.index, CONSTRAINED, tags);
+    if (daqp_solve(I, f, A, hi, lo, sense, 1e-10, z, 0, nullptr, warm ? &*warm : nullptr) < 1 ||
+        !within(A * z, lo, hi, FEASIBILITY_TOL))
+        return std::nullopt;
     return z;
 }
 
@@ -932,7 +1029,7 @@ bool solve_jointly(Subspace& space, const std::vector<const Level*>& group, int 
 
 // min ‖x0 + Z z‖ over the held rows; (x, true), or (x0, false) where daqp failed at every tolerance
 // (x0 is already lexicographically optimal: only the least-norm tie-break is lost).
-std::pair<Vec, bool> least_norm(Subspace& space) {
+std::pair<Vec, bool> least_norm(Subspace& space, const Options& opt) {
     const int r = space.free();
     if (r == 0) return {space.x0, true};
     Vec Ztx = space.Zt(space.x0);
@@ -946,10 +1043,13 @@ std::pair<Vec, bool> least_norm(Subspace& space) {
     lo.tail(rows) = held.lo;
     hi.tail(rows) = held.hi;
     Mat I = Mat::Identity(r, r);
+    const std::vector<long> tags = qp_tags(r, nullptr, held.tags);
+    std::optional<Warm> warm = opt.warm_start(-1, LEAST_NORM, tags);
     for (double tol : {1e-10, 1e-8, 1e-6}) {
         std::vector<int> sense(r + rows, 0);
         Vec z;
-        if (daqp_solve(I, Ztx, held.A, hi, lo, sense, tol, z, r) >= 1 && within(held.A * z, held.lo, held.hi))
+        if (daqp_solve(I, Ztx, held.A, hi, lo, sense, tol, z, r, nullptr, warm ? &*warm : nullptr) >= 1 &&
+            within(held.A * z, held.lo, held.hi))
             return {space.point(z), true};
     }
     return {space.x0, false};
@@ -984,6 +1084,7 @@ int split_column(const std::vector<Level>& levels, int n) {
 
 Result solve(const std::vector<Level>& levels, int n, const Options& opt) {
     Result result;
+    const long iterations = timing.iterations;
     result.split = split_column(levels, n);
     Subspace space(n, result.split);
     Counters& count = result.count;
@@ -1038,7 +1139,7 @@ Result solve(const std::vector<Level>& levels, int n, const Options& opt) {
         int exitflag = -1;
         if (!forced_failure) {
             // A level known feasible is met as constraints first; the slack QP where that fails.
-            if (level.feasible) z = constrained_point(space, level);
+            if (level.feasible) z = constrained_point(space, level, opt);
             if (!z) {
                 LevelAnswer answer = level_qp(space, level, C, opt, count, unconstrained ? &*unconstrained : nullptr);
                 z = answer.z;
@@ -1064,7 +1165,8 @@ Result solve(const std::vector<Level>& levels, int n, const Options& opt) {
         }
         space.hold_and_fix(level, level.rows_to_fix(space.x0));
     }
-    auto [x, least] = least_norm(space);
+    auto [x, least] = least_norm(space, opt);
+    result.count.qp_iterations = timing.iterations - iterations;
     result.x = x;
     result.least_norm = least;
     return result;
@@ -1137,7 +1239,7 @@ struct Hierarchy {
         out.reserve(size());
         for (size_t k = 0; k < size(); ++k) {
             const int m = rows(k);
-            out.emplace_back(m ? As[k].data() : nullptr, m, columns(k), n, Eigen::Map<const Vec>(lbs[k].data(), m),
+            out.emplace_back(static_cast<int>(k), m ? As[k].data() : nullptr, m, columns(k), n, Eigen::Map<const Vec>(lbs[k].data(), m),
                              Eigen::Map<const Vec>(ubs[k].data(), m), dampings[k], feasibles[k], keeps[k]);
         }
         return out;
@@ -1176,6 +1278,7 @@ struct Hierarchy {
         out["fallbacks"] = result.count.fallbacks;
         out["least_distance"] = result.count.least_distance;
         out["repaired"] = result.count.repaired;
+        out["qp_iterations"] = result.count.qp_iterations;
         out["least_norm"] = result.least_norm;
         out["split"] = result.split;
         return out;
@@ -1202,7 +1305,7 @@ py::dict screened_solve_py(const std::vector<Array>& As, const std::vector<Array
                            const std::vector<double>& dampings, const std::vector<bool>& feasibles,
                            const std::vector<std::optional<BoolArray>>& previous, int n, int max_rounds,
                            py::object interior_point, int ldp_min_rows, std::vector<int> failing_levels,
-                           int daqp_fault) {
+                           int daqp_fault, WarmStarts& warm) {
     Hierarchy h{As, lbs, ubs, dampings, feasibles, n};
     h.check();
     if (previous.size() != h.size()) throw std::invalid_argument("one row mask (or None) per level is needed");
@@ -1217,7 +1320,7 @@ py::dict screened_solve_py(const std::vector<Array>& As, const std::vector<Array
         keeps[k].resize(m);
         for (int i = 0; i < m; ++i) keeps[k][i] = lb[i] == ub[i] || (before && before[i]);
     }
-    Options opt{false, interior_point, ldp_min_rows, failing_levels, static_cast<DaqpFault>(daqp_fault)};
+    Options opt{false, interior_point, ldp_min_rows, failing_levels, static_cast<DaqpFault>(daqp_fault), &warm};
     Result result;
     int rounds = 0;
     std::vector<Vec> values(h.size());
@@ -1311,7 +1414,9 @@ PYBIND11_MODULE(_cascade, m) {
           py::arg("ldp_min_rows"), py::arg("failing_levels"), py::arg("daqp_fault"));
     m.def("screened_solve", &screened_solve_py, py::arg("As"), py::arg("lbs"), py::arg("ubs"), py::arg("dampings"),
           py::arg("feasibles"), py::arg("previous"), py::arg("n"), py::arg("max_rounds"), py::arg("interior_point"),
-          py::arg("ldp_min_rows"), py::arg("failing_levels"), py::arg("daqp_fault"));
+          py::arg("ldp_min_rows"), py::arg("failing_levels"), py::arg("daqp_fault"), py::arg("warm"));
+    py::class_<WarmStarts>(m, "WarmStarts", "A WorkingSetSolver's memory of the rows active at its last answer's QPs.")
+        .def(py::init<>());
     m.def("check_level", &check_level, py::arg("A"), py::arg("lb"), py::arg("ub"));
     py::register_exception<LevelError>(m, "LevelError", PyExc_ValueError);
     m.def("timing", [] { return py::dict(py::arg("daqp") = timing.daqp, py::arg("factorisations") = timing.factorisations); },
