@@ -39,6 +39,7 @@ class ReferenceTrajectory:
         self.duration = float(self.t[-1])
         self._joints = Spline(self.t, reference.q[:, 7:])
         self._joint_origin = (lambda: self._joints.value(0.0), lambda q: q[7:])   # (_origin's two ways)
+        self._com_origin = (lambda: self._com.value(0.0), lambda q: _com_positions(self.robot, q[None])[0])
         self._frames: dict[int, Spline] = {}
         self._frame_origins: dict[int, tuple] = {}   # see _frame_origin
         self._com: Spline | None = None
@@ -146,7 +147,6 @@ class ReferenceTrajectory:
         """(c, ċ, c̈) of the reference's centre of mass at t (splined over the samples)."""
         if self._com is None:
             self._com = Spline(self.t, _com_positions(self.robot, self.reference.q))
-            self._com_origin = (lambda: self._com.value(0.0), lambda q: _com_positions(self.robot, q[None])[0])
         return self._state("com", self._com, self._com_origin, t)
 
     def frame_state(self, frame_id: int, t: float):
