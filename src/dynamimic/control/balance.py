@@ -217,17 +217,13 @@ class BalanceTask(ComTask):
         return cached[1:]
 
     def _placements(self) -> dict[str, list[float]]:
-        """Every sole's placement at this step, R's rows then p (12 floats), read from Pinocchio once: the
-        support point and the hull both need them."""
+        """Every sole's placement at this step, R's rows then p (12 floats: State.placement): the support
+        point and the hull both need them."""
         state, placements = self._placed
         if state is not self._state:
-            data = self._state.data
-            placements = {}
-            for f, c in self.surfaces.items():
-                M = data.oMf[c.frame_id]
-                (r0, r1, r2), p = M.rotation.tolist(), M.translation.tolist()
-                placements[f] = r0 + r1 + r2 + p
-            self._placed = (self._state, placements)
+            state = self._state
+            placements = {f: state.placement(c.frame_id) for f, c in self.surfaces.items()}
+            self._placed = (state, placements)
         return placements
 
 

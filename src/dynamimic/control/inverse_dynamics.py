@@ -215,7 +215,7 @@ class InverseDynamics:
         window = schedule.window_at(t)
         if window is None or schedule.frame in self.active or t + self.options.dt >= window.end - self.options.transition:
             return
-        if self.data.oMf[self.surfaces[schedule.frame].frame_id].translation[2] > TOUCH_HEIGHT:
+        if self.state.placement(self.surfaces[schedule.frame].frame_id)[11] > TOUCH_HEIGHT:
             self.waiting.setdefault(schedule.frame, window.start)
             schedule.postpone_landing(window, t + self.options.dt)
 
@@ -241,15 +241,18 @@ class InverseDynamics:
         dyn_A, contact_A, contact_rhs, torque_A, torque_lo, torque_hi, positions = physical.rows(
             data.M, data.nle, state.v, [c.frame_terms(model, data) for c in contacts])
         n, b = physical.variables, data.nle
-        levels = [Level.equality(dyn_A[:6], -b[:6], "dynamics")]
+        # (Level.of_arrays: the arrays are the compiled rows' and the tasks' own, float64 of the right shapes)
+        free_flyer = -b[:6]
+        levels = [Level.of_arrays(dyn_A[:6], free_flyer, free_flyer, "dynamics")]
         shares = [self.stack.schedule(c.surface.frame).load_share(state.t, self.options.transition, self.t_end)
                   for c in contacts]
         if contacts:
-            levels += [Level.equality(contact_A, contact_rhs, "contacts"), self._force_bounds(contacts, shares, n)]
+            levels += [Level.of_arrays(contact_A, contact_rhs, contact_rhs, "contacts"),
+                       self._force_bounds(contacts, shares, n)]
         if self.options.joint_limits:
             levels.append(self._joint_limit_level(state))
         if torque_A.shape[0]:
-            levels.append(Level(torque_A, torque_lo, torque_hi, "torque limits"))
+            levels.append(Level.of_arrays(torque_A, torque_lo, torque_hi, "torque limits"))
         if any(0.0 < share < 1.0 for share in shares):
             levels.append(self._weight_transfer(contacts, shares, n))
         levels += self._task_levels(state)
@@ -309,7 +312,7 @@ class InverseDynamics:
             else:
                 A, name = self._stacked(tasks, [J for J, _ in rows])
                 rhs = np.concatenate([r for _, r in rows])
-            levels.append(Level.equality(A, rhs, name, self.options.task_damping))
+            levels.append(Level.of_arrays(A, rhs, rhs, name, self.options.task_damping))
         # Lowest level: where the tasks leave the motion free, the robot does not accelerate. Without it
         # the least-norm tie-break would trade ‖f‖ for ‖q̈‖ and let a task-free robot sag.
         levels.append(self._rest)
@@ -332,7 +335,7 @@ class InverseDynamics:
         own below it: their rows have other units, and a pose whose torques cannot be held must not buy
         torque with joint speed.)"""
         lower, upper = self._joint_limits.bounds(state.q[7:], state.v[6:])
-        return Level(self._joint_rows, lower, upper, "joint limits")
+        return Level.of_arrays(self._joint_rows, lower, upper, "joint limits")
 
     # ----- the step -----
     def step(self, t: float, q: np.ndarray, v: np.ndarray) -> StepResult:

@@ -16,7 +16,7 @@ from ..io import write_npz
 from ..robot.model import RobotModel
 from .balance import BalanceTask, height_target, over_the_soles
 from .contacts import flat_on_floor
-from ._rows import largest_excess
+from ._rows import advance, largest_excess
 from .inverse_dynamics import PHYSICAL_TOL, DynamicsOptions, InverseDynamics
 from .reference import ReferenceTrajectory
 from .stack import ContactSchedule, Stack, WhileSwinging
@@ -269,11 +269,11 @@ def run_inverse_dynamics(robot: RobotModel, reference: ReferenceTrajectory, stac
             f_vertices[k, j] = f
         out["zmp"][k, :2] = res.zmp if res.zmp is not None else idyn.data.com[0][:2]
         performable.check(t, res, idyn)
-        v = v + res.a * options.dt
-        q = pin.integrate(model, q, v * options.dt)
-        if not (np.abs(v).max() < MAX_SPEED and q[2] > MIN_BASE_HEIGHT):   # (False for NaN and inf too)
+        v, step, fastest = advance(v, res.a, options.dt)   # v + a dt, v dt, max |v|
+        q = pin.integrate(model, q, step)
+        if not (fastest < MAX_SPEED and q[2] > MIN_BASE_HEIGHT):   # (False for NaN and inf too)
             raise DivergenceError(t, f"the motion diverged at t = {t:.3f} s (base height {q[2]:.2f} m, largest "
-                                  f"speed {np.abs(v).max():.0f}): the stack could not keep the robot balanced")
+                                  f"speed {fastest:.0f}): the stack could not keep the robot balanced")
     return Motion(np.arange(steps) * options.dt, out["q"], out["v"], out["a"], out["tau"], frames,
                   np.array([idyn.surfaces[f].vertices for f in frames]), f_vertices, active, out["zmp"], out["com"],
                   robot.actuated_joint_names, failures, times, robot.name)
@@ -313,7 +313,7 @@ class Performability:
                 raise DivergenceError(t, f"at t = {t:.3f} s {self.names[j]} is {excess * 1e3:.0f} mrad beyond its position "
                                       "limit: the stack could not keep the motion performable")
         for frame, contact in idyn.active.items():
-            x, y, z = idyn.data.oMf[contact.surface.frame_id].translation.tolist()
+            x, y, z = idyn.state.placement(contact.surface.frame_id)[9:]
             x0, y0, z0 = contact.anchor_position
             slip = math.hypot(x - x0, y - y0)
             if slip > MAX_SOLE_SLIP:

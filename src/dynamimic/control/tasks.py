@@ -13,6 +13,8 @@ from typing import Callable
 import numpy as np
 import pinocchio as pin
 
+from ._rows import PosturePD
+
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 # A trajectory: t -> (value, first derivative, second derivative), arrays of the task's size.
@@ -29,6 +31,7 @@ class State:
     model: pin.Model
     data: pin.Data
     _com: tuple | None = field(default=None, repr=False)   # see com
+    _placements: dict = field(default_factory=dict, repr=False)   # see placement
 
     def com(self) -> tuple[list[float], list[float], list[float], np.ndarray]:
         """(c, ċ, c̈ of q̈ = 0, J_com): the COM's position, velocity and drift as lists of 3 floats, and its
@@ -37,6 +40,16 @@ class State:
             data = self.data
             self._com = (data.com[0].tolist(), data.vcom[0].tolist(), data.acom[0].tolist(), data.Jcom)
         return self._com
+
+    def placement(self, frame_id: int) -> list[float]:
+        """The frame's placement as 12 floats, R's rows then p, read from the data once a step (the balance
+        target, the contact gates and the loop's checks all read the soles')."""
+        placement = self._placements.get(frame_id)
+        if placement is None:
+            M = self.data.oMf[frame_id]
+            (r0, r1, r2), p = M.rotation.tolist(), M.translation.tolist()
+            placement = self._placements[frame_id] = r0 + r1 + r2 + p
+        return placement
 
 
 def derivative_gain(kp: float) -> float:
@@ -62,26 +75,29 @@ class PostureTask:
     def __init__(self, name: str, v_indices, target: Trajectory, kp: float, feedforward: bool = False):
         self.name = name
         self.v_indices = np.asarray(v_indices, dtype=int)
-        # 1-dof joints after the free flyer: q index = v index + 1
-        self._v_index, self._q_index = contiguous_index(self.v_indices), contiguous_index(self.v_indices + 1)
         self.target = target
         self.kp, self.kd = kp, derivative_gain(kp)
         self.feedforward = feedforward
         self._J: np.ndarray | None = None
+        self._pd: tuple[tuple, PosturePD] | None = None   # ((kp, kd, feedforward), the compiled PD): see _rhs
 
     def __repr__(self):
         return f"PostureTask({self.name!r}, {len(self.v_indices)} joints, kp={self.kp:g}, feedforward={self.feedforward})"
 
     def rows(self, t: float, state: State):
         q_ref, v_ref, a_ref = self.target(t)
-        rhs = self.kp * (q_ref - state.q[self._q_index])
-        rhs += self.kd * (v_ref - state.v[self._v_index])
-        if self.feedforward:
-            rhs += a_ref
         if self._J is None or self._J.shape[1] != state.model.nv:
             self._J = np.zeros((len(self.v_indices), state.model.nv))
             self._J[np.arange(len(self.v_indices)), self.v_indices] = 1.0
-        return self._J, rhs
+        return self._J, self._rhs().rhs(q_ref, v_ref, a_ref, state.q, state.v)
+
+    def _rhs(self) -> PosturePD:
+        """The PD law compiled (native/rows.cpp, the same numbers as numpy's), for the gains as they are."""
+        key = (self.kp, self.kd, self.feedforward)
+        if self._pd is None or self._pd[0] != key:
+            # (1-dof joints after the free flyer: q index = v index + 1)
+            self._pd = (key, PosturePD(self.kp, self.kd, self.v_indices + 1, self.v_indices, self.feedforward))
+        return self._pd[1]
 
 
 class OperationalTask:

@@ -101,6 +101,17 @@ class Level:
         b = np.asarray(b, dtype=float)
         return cls(A, b, b, name, damping)   # (one array for both: no solver writes a level's bounds)
 
+    @classmethod
+    def of_arrays(cls, A: np.ndarray, lb: np.ndarray, ub: np.ndarray, name: str, damping: float = 0.0,
+                  feasible: bool = False) -> "Level":
+        """A level from float64 arrays already of its shapes (A 2-D, lb and ub 1-D of A's rows), taken as
+        they are: no conversion and no shape check, which the solvers make anyway. For a caller that
+        builds the arrays itself (the inverse dynamics makes ~9 levels at every control step, where
+        __init__'s checks cost ~1.5 µs a level)."""
+        level = object.__new__(cls)
+        level.__dict__.update(A=A, lb=lb, ub=ub, name=name, damping=damping, feasible=feasible)
+        return level
+
     @property
     def rows(self) -> int:
         return self.A.shape[0]

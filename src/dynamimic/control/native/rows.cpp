@@ -21,6 +21,8 @@
 // contraction into fused multiply-adds (setup.py), so that the bounds are the same to the bit; min and
 // max let a NaN through, as numpy's do, for the level check to find.
 //
+// PosturePD: the posture task's PD right-hand side. advance: the loop's velocity update.
+//
 // largest_excess: how far some values leave their bounds at most, for the loop's checks.
 
 #include <pybind11/eigen.h>
@@ -247,6 +249,56 @@ class JointLimits {
     double deceleration_, dt_;
 };
 
+// The posture task's rows' right-hand side (tasks.PostureTask): kp (q* − q_j) + kd (q̇* − v_j) [+ q̈*] over
+// the task's joints j, q and v indexed by its q and v indices. One call a step where numpy took seven
+// operations; evaluated as numpy does, operation for operation (see the top).
+class PosturePD {
+  public:
+    using Index = Eigen::Matrix<Eigen::Index, Eigen::Dynamic, 1>;
+    PosturePD(double kp, double kd, const Index& q_index, const Index& v_index, bool feedforward)
+        : kp_(kp), kd_(kd), q_index_(q_index), v_index_(v_index), feedforward_(feedforward) {
+        if (v_index.size() != q_index.size()) throw std::invalid_argument("PosturePD: one q and one v index a joint");
+    }
+
+    Vec rhs(const Eigen::Ref<const Vec>& q_ref, const Eigen::Ref<const Vec>& v_ref, const Eigen::Ref<const Vec>& a_ref,
+            const Eigen::Ref<const Vec>& q, const Eigen::Ref<const Vec>& v) const {
+        const Eigen::Index n = q_index_.size();
+        if (q_ref.size() != n || v_ref.size() != n || a_ref.size() != n)
+            throw std::invalid_argument("PosturePD.rhs: the targets need one entry a joint");
+        if ((n && (q_index_.maxCoeff() >= q.size() || v_index_.maxCoeff() >= v.size())))
+            throw std::invalid_argument("PosturePD.rhs: an index beyond q or v");
+        Vec out(n);
+        for (Eigen::Index i = 0; i < n; ++i) {
+            double r = kp_ * (q_ref[i] - q[q_index_[i]]);
+            r = r + kd_ * (v_ref[i] - v[v_index_[i]]);
+            out[i] = feedforward_ ? r + a_ref[i] : r;
+        }
+        return out;
+    }
+
+  private:
+    double kp_, kd_;
+    Index q_index_, v_index_;
+    bool feedforward_;
+};
+
+// One step of the loop's semi-implicit Euler on the velocities: v₁ = v + a dt, the configuration's
+// step v₁ dt (for pinocchio.integrate) and the largest |v₁| (NaN where v₁ has one), for the divergence
+// check; as numpy evaluates them, in one call where numpy took five operations.
+py::tuple advance(const Eigen::Ref<const Vec>& v, const Eigen::Ref<const Vec>& a, double dt) {
+    if (a.size() != v.size()) throw std::invalid_argument("advance: v and a differ in size");
+    Vec next(v.size()), step(v.size());
+    double fastest = 0.0;
+    bool nan = false;
+    for (Eigen::Index i = 0; i < v.size(); ++i) {
+        next[i] = v[i] + a[i] * dt;
+        step[i] = next[i] * dt;
+        nan = nan || std::isnan(next[i]);
+        fastest = std::max(fastest, std::abs(next[i]));
+    }
+    return py::make_tuple(std::move(next), std::move(step), nan ? NAN : fastest);
+}
+
 // The most by which values leave [lo, hi] (the largest of lo_i − v_i and v_i − hi_i: negative where every
 // value lies inside) and at which entry: the loop's limit checks of every step (loop.Performability), in
 // one call where numpy took four operations each.
@@ -280,6 +332,11 @@ PYBIND11_MODULE(_rows, m) {
         .def("rows", &PhysicalRows::rows, py::arg("M"), py::arg("b"), py::arg("v"), py::arg("frames"))
         .def("outcome", &PhysicalRows::outcome, py::arg("dynamics"), py::arg("b"), py::arg("x"), py::arg("positions"));
     m.def("braking_bound", &braking_bound, py::arg("distance"), py::arg("v"), py::arg("deceleration"), py::arg("dt"));
+    py::class_<PosturePD>(m, "PosturePD")
+        .def(py::init<double, double, const PosturePD::Index&, const PosturePD::Index&, bool>(), py::arg("kp"),
+             py::arg("kd"), py::arg("q_index"), py::arg("v_index"), py::arg("feedforward"))
+        .def("rhs", &PosturePD::rhs, py::arg("q_ref"), py::arg("v_ref"), py::arg("a_ref"), py::arg("q"), py::arg("v"));
+    m.def("advance", &advance, py::arg("v"), py::arg("a"), py::arg("dt"));
     m.def("largest_excess", &largest_excess, py::arg("values"), py::arg("lo"), py::arg("hi"));
     py::class_<JointLimits>(m, "JointLimits")
         .def(py::init<const Vec&, const Vec&, const Vec&, double, double>(), py::arg("lower"), py::arg("upper"),

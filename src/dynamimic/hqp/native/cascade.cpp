@@ -92,16 +92,21 @@ Vec select(const Eigen::Ref<const Vec>& v, const Mask& mask, bool want) {
     return Eigen::Map<Vec>(out.data(), out.size());
 }
 
-// The columns [first, end) outside which every row of A is zero.
-std::pair<Eigen::Index, Eigen::Index> nonzero_columns(const Eigen::Ref<const RowMat>& A) {
+// The columns [first, end) outside which every row of A that `keep` keeps (all where null) is zero, A
+// seen widened to n columns (zero from A.cols() on; n: A's own columns where -1). ({n, n}: every row is
+// zero.) A level's A is scanned as given, before widening: the scan stops at its last column.
+std::pair<Eigen::Index, Eigen::Index> nonzero_columns(const Eigen::Ref<const RowMat>& A, const bool* keep = nullptr,
+                                                      Eigen::Index n = -1) {
     Eigen::Index first = A.cols(), end = 0;
     for (Eigen::Index i = 0; i < A.rows(); ++i) {
+        if (keep && !keep[i]) continue;
         Eigen::Index j = 0, k = A.cols();
         while (j < first && A(i, j) == 0.0) ++j;
         while (k > end && A(i, k - 1) == 0.0) --k;
         first = std::min(first, j);
         end = std::max(end, k);
     }
+    if (first == A.cols() && n >= 0) return {n, n};
     return {first, std::max(first, end)};
 }
 
@@ -113,9 +118,12 @@ long row_tag(int level, int row) { return (static_cast<long>(level) << 20) | row
 // it is null), on all n variables.
 RowMat widened_rows(const double* a, int m, int k, int n, const bool* keep) {
     const Eigen::Map<const RowMat> given(a, m, k);
-    RowMat out = RowMat::Zero(keep ? static_cast<int>(std::count(keep, keep + m, true)) : m, n);
+    RowMat out(keep ? static_cast<int>(std::count(keep, keep + m, true)) : m, n);
     for (int i = 0, j = 0; i < m; ++i)
-        if (!keep || keep[i]) out.row(j++).head(k) = given.row(i);
+        if (!keep || keep[i]) {
+            out.row(j).head(k) = given.row(i);
+            out.row(j++).tail(n - k).setZero();
+        }
     return out;
 }
 
@@ -147,8 +155,12 @@ struct Level {
             eq[i] = lb[i] == ub[i];
             all_equality = all_equality && eq[i];
         }
-        abs_max = rows() ? A.cwiseAbs().maxCoeff() : 0.0;
-        cols = nonzero_columns(A);
+        // (over A as given: the widened columns are zero)
+        const Eigen::Map<const RowMat> given(a, m, k);
+        abs_max = 0.0;
+        for (int i = 0; i < m; ++i)
+            if (k && (!keep || keep[i])) abs_max = std::max(abs_max, given.row(i).cwiseAbs().maxCoeff());
+        cols = nonzero_columns(given, keep, n);
         index = index_;
         for (int i = 0; i < m; ++i)
             if (!keep || keep[i]) original.push_back(i);
@@ -1208,6 +1220,23 @@ py::tuple check_level(const RowArray& A, const RowArray& lb, const RowArray& ub)
 using Array = py::array_t<double, py::array::c_style | py::array::forcecast>;
 using BoolArray = py::array_t<bool, py::array::c_style | py::array::forcecast>;
 
+// The arrays as given where they already are C-contiguous arrays of T, else converted. (The solves take
+// numpy arrays and convert here: pybind11's own conversion to array_t calls numpy's PyArray_FromAny even
+// on an array that needs none, ~2,000 instructions an array, and a solve of the control loop has ~30.)
+template <typename Converted>
+Converted converted(const py::array& a) {
+    if (Converted::check_(a)) return py::reinterpret_borrow<Converted>(a);
+    Converted out = Converted::ensure(a);
+    if (!out) throw py::error_already_set();
+    return out;
+}
+std::vector<Array> converted(const std::vector<py::array>& arrays) {
+    std::vector<Array> out;
+    out.reserve(arrays.size());
+    for (const auto& a : arrays) out.push_back(converted<Array>(a));
+    return out;
+}
+
 // The levels as Python hands them (cascade.py's _arguments), checked once.
 struct Hierarchy {
     const std::vector<Array>& As;
@@ -1285,9 +1314,11 @@ struct Hierarchy {
     }
 };
 
-py::dict solve_py(const std::vector<Array>& As, const std::vector<Array>& lbs, const std::vector<Array>& ubs,
-                  const std::vector<double>& dampings, const std::vector<bool>& feasibles, int n, bool fallback,
-                  py::object interior_point, int ldp_min_rows, std::vector<int> failing_levels, int daqp_fault) {
+py::dict solve_py(const std::vector<py::array>& As_given, const std::vector<py::array>& lbs_given,
+                  const std::vector<py::array>& ubs_given, const std::vector<double>& dampings,
+                  const std::vector<bool>& feasibles, int n, bool fallback, py::object interior_point,
+                  int ldp_min_rows, std::vector<int> failing_levels, int daqp_fault) {
+    const std::vector<Array> As = converted(As_given), lbs = converted(lbs_given), ubs = converted(ubs_given);
     Hierarchy h{As, lbs, ubs, dampings, feasibles, n};
     h.check();
     Options opt{fallback, std::move(interior_point), ldp_min_rows, std::move(failing_levels),
@@ -1301,13 +1332,18 @@ py::dict solve_py(const std::vector<Array>& As, const std::vector<Array>& lbs, c
 // added back, again until none is (every row after max_rounds); where that fails, the full hierarchy
 // with the PIQP fallback. Also returns `rounds` and, per screened level, the rows active at the answer
 // (the next solve's `previous`; none after a failure).
-py::dict screened_solve_py(const std::vector<Array>& As, const std::vector<Array>& lbs, const std::vector<Array>& ubs,
-                           const std::vector<double>& dampings, const std::vector<bool>& feasibles,
-                           const std::vector<std::optional<BoolArray>>& previous, int n, int max_rounds,
-                           py::object interior_point, int ldp_min_rows, std::vector<int> failing_levels,
-                           int daqp_fault, WarmStarts& warm) {
+py::dict screened_solve_py(const std::vector<py::array>& As_given, const std::vector<py::array>& lbs_given,
+                           const std::vector<py::array>& ubs_given, const std::vector<double>& dampings,
+                           const std::vector<bool>& feasibles, const std::vector<std::optional<py::array>>& previous_given,
+                           int n, int max_rounds, py::object interior_point, int ldp_min_rows,
+                           std::vector<int> failing_levels, int daqp_fault, WarmStarts& warm) {
+    const std::vector<Array> As = converted(As_given), lbs = converted(lbs_given), ubs = converted(ubs_given);
     Hierarchy h{As, lbs, ubs, dampings, feasibles, n};
     h.check();
+    std::vector<std::optional<BoolArray>> previous;
+    previous.reserve(previous_given.size());
+    for (const auto& mask : previous_given)
+        previous.push_back(mask ? std::optional<BoolArray>(converted<BoolArray>(*mask)) : std::nullopt);
     if (previous.size() != h.size()) throw std::invalid_argument("one row mask (or None) per level is needed");
     std::vector<std::vector<char>> keeps(h.size());   // per screened level, the rows solved with
     for (size_t k = 0; k < h.size(); ++k) {
