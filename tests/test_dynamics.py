@@ -524,6 +524,54 @@ def test_the_compiled_physical_rows_match_the_model_written_out(talos, friction)
     np.testing.assert_allclose(moment, about, rtol=1e-12)
 
 
+@pytest.mark.parametrize("mask", [[1, 1, 1, 1, 1, 1], [1, 0, 1, 0, 1, 1], [0, 1, 0, 0, 0, 0]])
+def test_the_compiled_task_rows_match_the_laws_written_out(talos, mask):
+    """OperationalTask's rows (compiled: OperationalRows) against eq. (18)-(19) written out here with
+    Pinocchio and numpy at a moving, bent configuration, the target's angles ±2π away from the frame's
+    plus an error (which the rows wrap back); and PostureTask's PD (PosturePD) on joints out of order,
+    with and without feed-forward."""
+    from dynamimic.control.tasks import State
+
+    model, data = talos.model, talos.model.createData()
+    rng = np.random.default_rng(5)
+    q = pin.integrate(model, talos.q_reference, 0.3 * rng.standard_normal(model.nv))
+    v = rng.standard_normal(model.nv)
+    pin.computeAllTerms(model, data, q, v)
+    pin.updateFramePlacements(model, data)
+    state = State(0.3, q, v, model, data)
+    hand = talos.frame_id("arm_right_7_link")
+    M = data.oMf[hand]
+    rpy = pin.rpy.matrixToRpy(M.rotation)
+    x_ref = np.r_[M.translation + [0.05, -0.02, 0.1], rpy + [2 * np.pi + 0.1, -2 * np.pi - 0.2, 0.3]]
+    xd_ref, xdd_ref = rng.standard_normal(6), rng.standard_normal(6)
+    task = OperationalTask("hand", hand, mask, lambda t: (x_ref, xd_ref, xdd_ref), 100.0)
+    A, rhs = task.rows(0.3, state)
+
+    J = pin.getFrameJacobian(model, data, hand, LWA)
+    drift = pin.getFrameClassicalAcceleration(model, data, hand, LWA).vector
+    vel = J @ v
+    E_inv = pin.rpy.computeRpyJacobianInverse(rpy, LWA)
+    rate = E_inv @ vel[3:]
+    E_dot = pin.rpy.computeRpyJacobianTimeDerivative(rpy, rate, LWA)
+    kp, kd = 100.0, 20.0
+    A_ref = np.vstack([J[:3], E_inv @ J[3:]])
+    rhs_ref = np.r_[xdd_ref[:3] + kd * (xd_ref[:3] - vel[:3]) + kp * (x_ref[:3] - M.translation) - drift[:3],
+                    xdd_ref[3:] + kd * (xd_ref[3:] - rate) + kp * np.array([0.1, -0.2, 0.3])
+                    - E_inv @ (drift[3:] - E_dot @ rate)]
+    selected = np.flatnonzero(mask)
+    np.testing.assert_allclose(A, A_ref[selected], rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(rhs, rhs_ref[selected], rtol=1e-12, atol=1e-10)
+
+    joints = np.array([20, 7, 8, 31, 6])
+    q_ref, v_ref, a_ref = rng.standard_normal((3, joints.size))
+    for feedforward in (False, True):
+        posture = PostureTask("some joints", joints, lambda t: (q_ref, v_ref, a_ref), 50.0, feedforward)
+        J_posture, rhs = posture.rows(0.3, state)
+        expected = 50.0 * (q_ref - q[joints + 1]) + 2 * np.sqrt(50.0) * (v_ref - v[joints]) + (a_ref if feedforward else 0.0)
+        np.testing.assert_allclose(rhs, expected, rtol=1e-14, atol=1e-12)
+        np.testing.assert_array_equal(J_posture, np.eye(model.nv)[joints])
+
+
 def test_the_reference_on_the_loop_grid_is_the_reference_evaluated_at_each_instant(talos):
     """on_grid tabulates the targets for many of the loop's instants at once: the numbers are those of
     one evaluation at each instant, to the bit, through the start blend and across the table's chunks,

@@ -13,7 +13,7 @@ from typing import Callable
 import numpy as np
 import pinocchio as pin
 
-from ._rows import PosturePD
+from ._rows import OperationalRows, PosturePD
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
@@ -118,31 +118,33 @@ class OperationalTask:
             raise ValueError(f"task {name!r}: the selection Sx needs 6 entries, at least one selected")
         self.target = target
         self.kp, self.kd = kp, derivative_gain(kp)
+        self._rows: tuple[tuple, OperationalRows] | None = None   # (gains, selection, nv), compiled rows: see _compiled
 
     def __repr__(self):
         return f"OperationalTask({self.name!r}, frame {self.frame_id}, Sx={self.mask.astype(int).tolist()}, kp={self.kp:g})"
 
     def rows(self, t: float, state: State):
         model, data = state.model, state.data
-        x_ref, xd_ref, xdd_ref = (np.asarray(a, dtype=float) for a in self.target(t))
-        M = data.oMf[self.frame_id]
+        x_ref, xd_ref, xdd_ref = self.target(t)
         J = pin.getFrameJacobian(model, data, self.frame_id, LWA)
         vel = J.dot(state.v)   # (ndarray.dot: on these small arrays, @ costs 1-2 µs more a product)
         drift = pin.getFrameClassicalAcceleration(model, data, self.frame_id, LWA).vector
-        A = np.empty((6, model.nv))
-        rhs = np.empty(6)
-        A[:3] = J[:3]
-        rhs[:3] = xdd_ref[:3] + self.kd * (xd_ref[:3] - vel[:3]) + self.kp * (x_ref[:3] - M.translation) - drift[:3]
-        if self.mask[3:].any():
+        M = data.oMf[self.frame_id]
+        rows = self._compiled(model.nv)
+        rpy_terms = None
+        if rows.orientation:
             rpy = pin.rpy.matrixToRpy(M.rotation)
             E_inv = pin.rpy.computeRpyJacobianInverse(rpy, LWA)
             rpy_rate = E_inv.dot(vel[3:])
-            E_dot = pin.rpy.computeRpyJacobianTimeDerivative(rpy, rpy_rate, LWA)
-            error = _wrap(x_ref[3:] - rpy)
-            acc = xdd_ref[3:] + self.kd * (xd_ref[3:] - rpy_rate) + self.kp * error
-            A[3:] = E_inv.dot(J[3:])
-            rhs[3:] = acc - E_inv.dot(drift[3:] - E_dot.dot(rpy_rate))
-        return A[self.mask], rhs[self.mask]
+            rpy_terms = (rpy, E_inv, rpy_rate, pin.rpy.computeRpyJacobianTimeDerivative(rpy, rpy_rate, LWA))
+        return rows.rows(J, vel, drift, M.translation, x_ref, xd_ref, xdd_ref, rpy_terms)
+
+    def _compiled(self, nv: int) -> OperationalRows:
+        """The rows' arithmetic compiled (native/rows.cpp), for the gains and selection as they are."""
+        key = (self.kp, self.kd, tuple(self.mask.tolist()), nv)
+        if self._rows is None or self._rows[0] != key:
+            self._rows = (key, OperationalRows(self.kp, self.kd, self.mask.tolist(), nv))
+        return self._rows[1]
 
 
 class ComTask:
@@ -171,10 +173,6 @@ class ComTask:
         kp, kd = self.kp, self.kd
         rhs = [kd * (cd_ref[i] - cd[a]) + kp * (c_ref[i] - c[a]) + (cdd_ref[i] - cdd[a]) for i, a in enumerate(self._axis_list)]
         return J[self._axes], np.array(rhs)
-
-
-def _wrap(angle: np.ndarray) -> np.ndarray:
-    return (angle + np.pi) % (2.0 * np.pi) - np.pi
 
 
 # ----- trajectories for targets and edits (x_n(t) = x_o(t) + x_m(t), §IV-B) -----

@@ -21,7 +21,7 @@
 // contraction into fused multiply-adds (setup.py), so that the bounds are the same to the bit; min and
 // max let a NaN through, as numpy's do, for the level check to find.
 //
-// PosturePD: the posture task's PD right-hand side. advance: the loop's velocity update.
+// PosturePD and OperationalRows: the posture and operational tasks' rows. advance: the loop's velocity update.
 //
 // largest_excess: how far some values leave their bounds at most, for the loop's checks.
 
@@ -45,11 +45,12 @@ namespace {
 // list of arrays to Eigen matrices copied each: 8 of them cost more than the rows they go into). `keep`
 // holds the array, or its float64 copy, while the view is used.
 using View = Eigen::Map<const RowMat, 0, Eigen::Stride<Eigen::Dynamic, Eigen::Dynamic>>;
-View view(py::handle h, Eigen::Index rows, Eigen::Index cols, const char* what, std::vector<py::object>& keep) {
+View view(py::handle h, Eigen::Index rows, Eigen::Index cols, const char* what, std::vector<py::object>& keep,
+          const char* who) {
     auto a = py::array_t<double, py::array::forcecast>::ensure(h);
     const bool vector = cols == 1 && a && a.ndim() == 1;
     if (!a || !(vector ? a.shape(0) == rows : a.ndim() == 2 && a.shape(0) == rows && a.shape(1) == cols))
-        throw std::invalid_argument(std::string("PhysicalRows.rows: ") + what);
+        throw std::invalid_argument(std::string(who) + ": " + what);
     keep.push_back(a);
     const Eigen::Index s0 = a.strides(0) / static_cast<Eigen::Index>(sizeof(double));
     const Eigen::Index s1 = vector ? 1 : a.strides(1) / static_cast<Eigen::Index>(sizeof(double));
@@ -129,8 +130,8 @@ class PhysicalRows {
         const size_t c = soles_.size();
         if (frames.size() != c) throw std::invalid_argument("PhysicalRows.rows: one (J, drift, p, R) a sole");
         std::vector<py::object> keep;
-        const View M = view(M_in, nv_, nv_, "M must be nv × nv", keep);
-        const Vec b = view(b_in, nv_, 1, "b must have nv entries", keep), v = view(v_in, nv_, 1, "v must have nv entries", keep);
+        const View M = view(M_in, nv_, nv_, "M must be nv × nv", keep, "PhysicalRows.rows");
+        const Vec b = view(b_in, nv_, 1, "b must have nv entries", keep, "PhysicalRows.rows"), v = view(v_in, nv_, 1, "v must have nv entries", keep, "PhysicalRows.rows");
         RowMat dynamics(nv_, n_), contacts(6 * c, nv_);
         Vec rhs(6 * c);
         dynamics.leftCols(nv_) = M;
@@ -139,10 +140,10 @@ class PhysicalRows {
         for (size_t i = 0; i < c; ++i) {
             const py::tuple frame = frames[i];
             if (frame.size() != 4) throw std::invalid_argument("PhysicalRows.rows: a sole's terms are (J, drift, p, R)");
-            const RowMat J = view(frame[0], 6, nv_, "a sole's J must be 6 × nv", keep);
-            const Vec drift = view(frame[1], 6, 1, "a sole's drift must have 6 entries", keep);
-            const Vec3 p = view(frame[2], 3, 1, "a sole's p must have 3 entries", keep);
-            const Mat3 R = view(frame[3], 3, 3, "a sole's R must be 3 × 3", keep);
+            const RowMat J = view(frame[0], 6, nv_, "a sole's J must be 6 × nv", keep, "PhysicalRows.rows");
+            const Vec drift = view(frame[1], 6, 1, "a sole's drift must have 6 entries", keep, "PhysicalRows.rows");
+            const Vec3 p = view(frame[2], 3, 1, "a sole's p must have 3 entries", keep, "PhysicalRows.rows");
+            const Mat3 R = view(frame[3], 3, 3, "a sole's R must be 3 × 3", keep, "PhysicalRows.rows");
             contacts.middleRows(6 * i, 6) = J;
             RowMat vertices;
             const Eigen::Index k = soles_[i].forces();
@@ -170,8 +171,8 @@ class PhysicalRows {
     py::tuple outcome(py::handle dynamics_in, py::handle b_in, py::handle x_in, const py::sequence& positions) const {
         if (positions.size() != soles_.size()) throw std::invalid_argument("PhysicalRows.outcome: one positions a sole");
         std::vector<py::object> keep;
-        const View dynamics = view(dynamics_in, nv_, n_, "the dynamics must be nv × n", keep);
-        const Vec b = view(b_in, nv_, 1, "b must have nv entries", keep), x = view(x_in, n_, 1, "x must have n entries", keep);
+        const View dynamics = view(dynamics_in, nv_, n_, "the dynamics must be nv × n", keep, "PhysicalRows.outcome");
+        const Vec b = view(b_in, nv_, 1, "b must have nv entries", keep, "PhysicalRows.outcome"), x = view(x_in, n_, 1, "x must have n entries", keep, "PhysicalRows.outcome");
         Vec tau = dynamics.bottomRows(nv_ - 6) * x + b.tail(nv_ - 6);
         py::list forces;
         double normal = 0.0;
@@ -180,7 +181,7 @@ class PhysicalRows {
         for (size_t i = 0; i < soles_.size(); ++i) {
             const Eigen::Index k = soles_[i].forces();
             RowMat f = soles_[i].vertex_forces(x.segment(col, k) * unit_);
-            const View p = view(positions[i], f.rows(), 3, "a sole's positions must be np × 3", keep);
+            const View p = view(positions[i], f.rows(), 3, "a sole's positions must be np × 3", keep, "PhysicalRows.outcome");
             normal += f.col(2).sum();
             moment += p.leftCols(2).transpose() * f.col(2);
             forces.append(py::cast(std::move(f)));
@@ -282,6 +283,78 @@ class PosturePD {
     bool feedforward_;
 };
 
+// Python's and numpy's floating-point modulo (the result takes the divisor's sign), as npy_divmod.
+double floor_mod(double a, double b) {
+    double mod = std::fmod(a, b);
+    if (mod != 0.0) {
+        if ((b < 0.0) != (mod < 0.0)) mod += b;
+    } else {
+        mod = std::copysign(0.0, b);
+    }
+    return mod;
+}
+
+// An operational task's rows (tasks.OperationalTask says what they are), the rows of its selection Sx only.
+// Given the frame's Jacobian J (6 × nv, world-aligned), its velocity J v, classical acceleration drift,
+// position and the target (x*, ẋ*, ẍ*) as 6-vectors, and for the orientation rows the roll-pitch-yaw
+// terms from Pinocchio (φ, E⁻¹, φ̇, Ė): the position rows J_lin q̈ = p̈* + λv (ṗ* − ṗ) + λp (p* − p) −
+// drift, the orientation rows E⁻¹ J_ang q̈ = φ̈* + λv (φ̇* − φ̇) + λp wrap(φ* − φ) − E⁻¹ (drift_ang − Ė φ̇).
+// One call where numpy took some twenty operations; the position rows as numpy evaluates them.
+class OperationalRows {
+  public:
+    OperationalRows(double kp, double kd, const std::vector<bool>& mask, Eigen::Index nv) : kp_(kp), kd_(kd), nv_(nv) {
+        if (mask.size() != 6) throw std::invalid_argument("OperationalRows: the selection needs 6 entries");
+        for (int i = 0; i < 6; ++i)
+            if (mask[i]) selected_.push_back(i);
+        orientation_ = !selected_.empty() && selected_.back() >= 3;
+    }
+    bool orientation() const { return orientation_; }
+
+    py::tuple rows(py::handle J_in, py::handle vel_in, py::handle drift_in, py::handle p_in, py::handle x_in,
+                   py::handle xd_in, py::handle xdd_in, py::handle rpy_terms) const {
+        std::vector<py::object> keep;
+        auto in = [&](py::handle h, Eigen::Index rows, Eigen::Index cols, const char* what) {
+            return view(h, rows, cols, what, keep, "OperationalRows.rows");
+        };
+        const View J = in(J_in, 6, nv_, "J must be 6 × nv");
+        const Vec vel = in(vel_in, 6, 1, "J v must have 6 entries"), drift = in(drift_in, 6, 1, "the drift must have 6 entries");
+        const Vec3 p = in(p_in, 3, 1, "p must have 3 entries");
+        const Vec x = in(x_in, 6, 1, "x* must have 6 entries"), xd = in(xd_in, 6, 1, "ẋ* must have 6 entries"),
+                  xdd = in(xdd_in, 6, 1, "ẍ* must have 6 entries");
+        Eigen::Matrix<double, 6, 1> rhs;
+        RowMat A6(6, nv_);
+        A6.topRows(3) = J.topRows(3);
+        for (int i = 0; i < 3; ++i) rhs[i] = xdd[i] + kd_ * (xd[i] - vel[i]) + kp_ * (x[i] - p[i]) - drift[i];
+        if (orientation_) {
+            if (!py::isinstance<py::tuple>(rpy_terms) || py::len(rpy_terms) != 4)
+                throw std::invalid_argument("OperationalRows.rows: orientation rows need (rpy, E⁻¹, rpy rate, Ė)");
+            const py::tuple terms = py::reinterpret_borrow<py::tuple>(rpy_terms);
+            const Vec3 rpy = in(terms[0], 3, 1, "rpy must have 3 entries"), rate = in(terms[2], 3, 1, "the rpy rate must have 3 entries");
+            const Mat3 E_inv = in(terms[1], 3, 3, "E⁻¹ must be 3 × 3"), E_dot = in(terms[3], 3, 3, "Ė must be 3 × 3");
+            A6.bottomRows(3).noalias() = E_inv * J.bottomRows(3);
+            const Vec3 corrected = E_inv * (drift.tail<3>() - E_dot * rate);
+            for (int i = 0; i < 3; ++i) {
+                const double error = floor_mod(x[3 + i] - rpy[i] + M_PI, 2.0 * M_PI) - M_PI;   // tasks._wrap
+                rhs[3 + i] = xdd[3 + i] + kd_ * (xd[3 + i] - rate[i]) + kp_ * error - corrected[i];
+            }
+        }
+        const Eigen::Index k = static_cast<Eigen::Index>(selected_.size());
+        RowMat A(k, nv_);
+        Vec b(k);
+        for (Eigen::Index i = 0; i < k; ++i) {
+            A.row(i) = A6.row(selected_[i]);
+            b[i] = rhs[selected_[i]];
+        }
+        return py::make_tuple(std::move(A), std::move(b));
+    }
+
+  private:
+    double kp_, kd_;
+    Eigen::Index nv_;
+    std::vector<int> selected_;
+    bool orientation_;
+};
+
 // One step of the loop's semi-implicit Euler on the velocities: v₁ = v + a dt, the configuration's
 // step v₁ dt (for pinocchio.integrate) and the largest |v₁| (NaN where v₁ has one), for the divergence
 // check; as numpy evaluates them, in one call where numpy took five operations.
@@ -336,6 +409,12 @@ PYBIND11_MODULE(_rows, m) {
         .def(py::init<double, double, const PosturePD::Index&, const PosturePD::Index&, bool>(), py::arg("kp"),
              py::arg("kd"), py::arg("q_index"), py::arg("v_index"), py::arg("feedforward"))
         .def("rhs", &PosturePD::rhs, py::arg("q_ref"), py::arg("v_ref"), py::arg("a_ref"), py::arg("q"), py::arg("v"));
+    py::class_<OperationalRows>(m, "OperationalRows")
+        .def(py::init<double, double, const std::vector<bool>&, Eigen::Index>(), py::arg("kp"), py::arg("kd"), py::arg("mask"),
+             py::arg("nv"))
+        .def_property_readonly("orientation", &OperationalRows::orientation)
+        .def("rows", &OperationalRows::rows, py::arg("J"), py::arg("velocity"), py::arg("drift"), py::arg("p"),
+             py::arg("x"), py::arg("xd"), py::arg("xdd"), py::arg("rpy_terms"));
     m.def("advance", &advance, py::arg("v"), py::arg("a"), py::arg("dt"));
     m.def("largest_excess", &largest_excess, py::arg("values"), py::arg("lo"), py::arg("hi"));
     py::class_<JointLimits>(m, "JointLimits")
