@@ -599,3 +599,52 @@ def test_the_reference_on_the_loop_grid_is_the_reference_evaluated_at_each_insta
         with pytest.raises(ValueError):
             gridded.joints(t)[1][0] = 0.0
     assert not np.array_equal(gridded.joints(0.25)[1], one_at_a_time._joints.state(0.25)[1])   # blended there
+
+
+def test_trajectories_at_many_instants_are_those_at_each_instant(talos):
+    """The trajectory helpers and an edit's target take an array of instants (ReferenceTrajectory.tabulated
+    evaluates an edit's target so, a chunk of the loop's grid at once): the values at each instant are
+    those of one evaluation there, to the bit, before, at, between and after keyframes and windows; and
+    the tabulated target on the grid gives them too, read-only."""
+    from dynamimic.control.edits import add_operational_edit, faded
+    from dynamimic.control.tasks import sinusoid
+
+    times = np.r_[0.0, 0.2, 0.2005, 0.5, 0.777, 1.0, 1.3, 1.6, 2.0, 2.4]
+    trajectories = [keyframes([0.2, 0.5, 1.6], [[0.0, 1.0], [0.3, -0.2], [0.1, 0.4]]), keyframes([0.5], [[2.0]]),
+                    sinusoid([0.01, 0.02], 1.7, np.array([0.3, -1.0]), 0.1), constant([0.1, -0.3]),
+                    faded(sinusoid([0.01], 2.0), Window(0.3, 1.5), 0.3), faded(constant([0.1]), Window(0.5, 0.5), 0.3)]
+    for trajectory in trajectories:
+        many = trajectory(times)
+        for k, t in enumerate(times):
+            for a, b in zip(many, trajectory(float(t))):
+                np.testing.assert_array_equal(a[k], b)
+    # and the values themselves: held, at a keyframe, minimum jerk between (u = 0.25 of 0.5 -> 1.6)
+    x, xd, xdd = trajectories[0](times)
+    np.testing.assert_array_equal(x[[0, 1, 3, 8]], [[0.0, 1.0], [0.0, 1.0], [0.3, -0.2], [0.1, 0.4]])
+    np.testing.assert_array_equal(xd[[0, 3, 8]], np.zeros((3, 2)))
+    u, span = (0.775 - 0.5) / 1.1, 1.1
+    blend = u ** 3 * (10 - 15 * u + 6 * u * u)
+    np.testing.assert_allclose(trajectories[0](0.775)[0], [0.3 - 0.2 * blend, -0.2 + 0.6 * blend])
+    np.testing.assert_allclose(trajectories[0](0.775)[1], np.array([-0.2, 0.6]) * 30 * u * u * (1 - u) ** 2 / span)
+    s = 2 * np.pi * 1.7 * (times - 0.1)[:, None] + [0.3, -1.0]
+    np.testing.assert_allclose(trajectories[2](times)[0], [0.01, 0.02] * np.sin(s), rtol=1e-14)
+
+    reference = ReferenceTrajectory(standing_reference(talos, 2.5, {"arm_right_4_joint": -1.2}), talos)
+    stack = Stack([ContactSchedule(c.frame, [Window(-np.inf, np.inf)]) for c in talos.contacts])
+    add_operational_edit(stack, talos, reference, "hand", "arm_right_7_link", ["x", "z"],
+                         [(Window(0.4, 1.2), sinusoid([0.02, 0.03], 1.5)), (Window(1.5, 2.2), constant([0.0, 0.1]))], 50.0)
+    target = stack.tasks[-1].task.target
+    hand = talos.frame_id("arm_right_7_link")
+    for a, b in zip(reference.frame_states(hand, times), zip(*(reference.frame_state(hand, t) for t in times))):
+        np.testing.assert_array_equal(a, np.array(b))
+    instants = [k * 1e-3 for k in (0, 450, 1000, 1300, 1900, 2400)]   # the loop's
+    one_at_a_time = {t: tuple(np.copy(a) for a in target(t)) for t in instants}
+    reference.on_grid(1e-3)
+    for t in instants:
+        on_grid = target(t)
+        assert on_grid[0] is target(t)[0]   # read from the table
+        for a, b in zip(on_grid, one_at_a_time[t]):
+            np.testing.assert_array_equal(a, b)
+        with pytest.raises(ValueError):
+            on_grid[0][0] = 0.0
+    assert one_at_a_time[instants[1]][0][2] != one_at_a_time[instants[3]][0][2]   # the offset moves the target

@@ -23,7 +23,7 @@ from ..robot.model import RobotModel
 from .reference import ReferenceTrajectory
 from .stack import Stack, Window
 from .loop import floor_shift
-from .tasks import OperationalTask, Trajectory, keyframes
+from .tasks import OperationalTask, Trajectory, instants, keyframes
 
 AXES = ("x", "y", "z", "roll", "pitch", "yaw")
 
@@ -37,7 +37,11 @@ def envelope(window: Window, ramp: float) -> Trajectory:
     ramp = min(ramp, (window.end - window.start) / 2)
     times = [window.start, window.start + ramp, window.end - ramp, window.end]
     if ramp <= 0:
-        return lambda t: (float(window.contains(t)), 0.0, 0.0)
+        def step(t):
+            t = instants(t)
+            inside = np.where((window.start <= t) & (t <= window.end), 1.0, 0.0)
+            return inside, 0.0 * inside, 0.0 * inside
+        return step
     return keyframes(times, [[0.0], [1.0], [1.0], [0.0]])
 
 
@@ -46,8 +50,7 @@ def faded(offset: Trajectory, window: Window, ramp: float) -> Trajectory:
     env = envelope(window, ramp)
 
     def trajectory(t):
-        x, xd, xdd = offset(t)
-        e, ed, edd = (float(v[0]) if isinstance(v, np.ndarray) else float(v) for v in env(t))
+        (x, xd, xdd), (e, ed, edd) = offset(t), env(t)
         return x * e, xd * e + x * ed, xdd * e + 2 * xd * ed + x * edd
 
     return trajectory
@@ -63,17 +66,21 @@ def add_operational_edit(stack: Stack, robot: RobotModel, reference: ReferenceTr
     lift = floor_shift(robot, reference, stack)
 
     def target(t):
-        # (x_o, ẋ_o, ẍ_o) in one array, raised by the floor shift, plus the offsets whose window holds t:
-        # outside it an offset is faded to zero (at a microsecond a numpy operation, the offsets of every
-        # window evaluated at every control step cost ~50 µs an edit)
-        out = np.array(reference.frame_state(frame_id, t))
-        out[0, 2] += lift
+        # (x_o, ẋ_o, ẍ_o) in one array (3 × instants × 6), raised by the floor shift, plus the offsets at
+        # the instants their window holds: outside it an offset is faded to zero. Evaluated for many
+        # instants at once (reference.tabulated), a single instant being a one-instant array.
+        at = np.atleast_1d(np.asarray(t, dtype=float))
+        out = np.array(reference.frame_states(frame_id, at))
+        out[0, :, 2] += lift
         for window, offset in x_m:
-            if window.start <= t <= window.end:
-                out[:, rows] += offset(t)
-        return out[0], out[1], out[2]
+            inside = np.flatnonzero((window.start <= at) & (at <= window.end))
+            if inside.size:
+                for part, value in zip(out, offset(at[inside])):
+                    part[np.ix_(inside, rows)] += value
+        return tuple(out) if np.ndim(t) else tuple(out[:, 0])
 
-    stack.add(OperationalTask(name, frame_id, axes_mask(axes), target, kp), priority, [w for w, _ in offsets])
+    stack.add(OperationalTask(name, frame_id, axes_mask(axes), reference.tabulated(target), kp),
+              priority, [w for w, _ in offsets])
 
 
 def add_slide(stack: Stack, robot: RobotModel, name: str, foot: str, window: Window,

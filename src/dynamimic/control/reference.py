@@ -84,14 +84,12 @@ class ReferenceTrajectory:
         sole's position and orientation for its frame). On the loop's grid (on_grid) from a table; at
         other instants computed, the last few dozen kept."""
         t = self._clip(t)
-        if self._dt is not None:
-            k = round(t / self._dt)
-            if k * self._dt == t:
-                chunk, i = divmod(k, GRID_CHUNK)
-                table = self._tables.get((key, chunk))
-                if table is None:
-                    table = self._tabulate(key, spline, origin, chunk)
-                return table[i]
+        at = self._on_the_grid(t)
+        if at is not None:
+            table = self._tables.get((key, at[0]))
+            if table is None:
+                table = self._tabulate(key, spline, origin, at[0])
+            return table[at[1]]
         if (key, t) not in self._memos:
             if len(self._memos) >= 32:
                 self._memos.clear()
@@ -101,22 +99,63 @@ class ReferenceTrajectory:
             self._memos[key, t] = value
         return self._memos[key, t]
 
+    def tabulated(self, trajectory):
+        """`trajectory` (t -> (x, ẋ, ẍ)), a target that depends on t alone (an edit's x_o + x_m) and takes an
+        array of instants too (tasks.Trajectory), read on the loop's grid from tables of GRID_CHUNK
+        instants, each chunk evaluated in one call, elsewhere called as it is. (One instant at a time in
+        the loop, where the solver's work between two steps has evicted numpy's code from the caches,
+        an edit's target cost 50-60 µs a step.)"""
+        key = ("tabulated", trajectory)
+
+        def target(t: float):
+            at = self._on_the_grid(t)
+            if at is None:
+                return trajectory(t)
+            chunk, i = at
+            table = self._tables.get((key, chunk))
+            if table is None:
+                x, xd, xdd = trajectory(self._grid_times(chunk))
+                for a in (x, xd, xdd):
+                    a.setflags(write=False)
+                table = self._store(key, chunk, list(zip(x, xd, xdd)))
+            return table[i]
+
+        return target
+
+    def _on_the_grid(self, t: float) -> tuple[int, int] | None:
+        """(chunk, index in it) of an instant k·dt of the loop's grid (on_grid), else None."""
+        if self._dt is None:
+            return None
+        k = round(t / self._dt)
+        return divmod(k, GRID_CHUNK) if k * self._dt == t else None
+
+    def _grid_times(self, chunk: int) -> np.ndarray:
+        return (np.arange(GRID_CHUNK) + chunk * GRID_CHUNK) * self._dt
+
+    def _store(self, key, chunk: int, table: list) -> list:
+        if len(self._tables) >= 32:
+            self._tables.clear()
+        self._tables[key, chunk] = table
+        return table
+
     def _tabulate(self, key, spline: "Spline", origin: tuple, chunk: int) -> list[tuple]:
         """The target's (x, ẋ, ẍ) at each instant k·dt of one chunk of the grid, as _state computes it at
         one (the views made here: a step then only picks its tuple)."""
-        if len(self._tables) >= 16:
-            self._tables.clear()
-        times = (np.arange(GRID_CHUNK) + chunk * GRID_CHUNK) * self._dt
+        x, xd, xdd = self._evaluate(key, spline, origin, self._grid_times(chunk))
+        for a in (x, xd, xdd):
+            a.setflags(write=False)
+        return self._store(key, chunk, list(zip(x, xd, xdd)))
+
+    def _evaluate(self, key, spline: "Spline", origin: tuple, times: np.ndarray):
+        """(x, ẋ, ẍ) of one target at each instant of `times` (from 0 on), rows of (len(times), dims) arrays,
+        as _state computes them at one."""
         x, xd, xdd = spline.states(np.minimum(times, self.duration))
         blending = np.flatnonzero(times < self.start_blend)
         if blending.size:
             x0 = self._origin(key, *origin)
             for i in blending.tolist():
                 x[i], xd[i], xdd[i] = self.blend(float(times[i]), x0, (x[i], xd[i], xdd[i]))
-        for a in (x, xd, xdd):
-            a.setflags(write=False)
-        table = self._tables[key, chunk] = list(zip(x, xd, xdd))
-        return table
+        return x, xd, xdd
 
     def _clip(self, t: float) -> float:
         return min(max(t, 0.0), self.duration)
@@ -152,6 +191,12 @@ class ReferenceTrajectory:
     def frame_state(self, frame_id: int, t: float):
         """(x_o, ẋ_o, ẍ_o) at t, 6-vectors (position, roll-pitch-yaw)."""
         return self._state(("frame", frame_id), self.frame(frame_id), self._frame_origins[frame_id], t)
+
+    def frame_states(self, frame_id: int, times: np.ndarray):
+        """(x_o, ẋ_o, ẍ_o) at each of the instants `times`, (len(times), 6) arrays: the values frame_state
+        gives at each."""
+        return self._evaluate(("frame", frame_id), self.frame(frame_id), self._frame_origins[frame_id],
+                              np.asarray(times, dtype=float))
 
     def _frame_origin(self, frame_id: int) -> tuple:
         """_origin's two ways to a frame's start pose, its roll-pitch-yaw unwrapped next to the spline's."""

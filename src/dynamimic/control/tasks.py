@@ -17,7 +17,9 @@ from ._rows import OperationalRows, PosturePD
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
-# A trajectory: t -> (value, first derivative, second derivative), arrays of the task's size.
+# A trajectory: t -> (value, first derivative, second derivative), arrays of the task's size. The helpers
+# below also take a 1-D array of instants, and give the three for each (a leading axis of instants):
+# ReferenceTrajectory.tabulated evaluates an edit's target that way, many instants at once.
 Trajectory = Callable[[float], tuple]
 
 
@@ -177,10 +179,23 @@ class ComTask:
 
 # ----- trajectories for targets and edits (x_n(t) = x_o(t) + x_m(t), §IV-B) -----
 
+def instants(t):
+    """t as the helpers below take it: a float as it is, an array of instants as a column (their
+    values then get a leading axis of instants, by broadcasting)."""
+    return t if np.ndim(t) == 0 else np.asarray(t, dtype=float)[:, None]
+
+
 def constant(value) -> Trajectory:
     value = np.asarray(value, dtype=float)
     zero = np.zeros_like(value)
-    return lambda t: (value, zero, zero)
+
+    def trajectory(t):
+        if np.ndim(t) == 0:
+            return value, zero, zero
+        shape = (len(t),) + value.shape
+        return np.broadcast_to(value, shape), np.zeros(shape), np.zeros(shape)
+
+    return trajectory
 
 
 def sinusoid(amplitude, frequency_hz: float, phase_rad: float = 0.0, t0: float = 0.0) -> Trajectory:
@@ -189,7 +204,7 @@ def sinusoid(amplitude, frequency_hz: float, phase_rad: float = 0.0, t0: float =
     w = 2.0 * np.pi * frequency_hz
 
     def trajectory(t):
-        s = w * (t - t0) + phase_rad
+        s = w * (instants(t) - t0) + phase_rad
         return amplitude * np.sin(s), amplitude * w * np.cos(s), -amplitude * w * w * np.sin(s)
 
     return trajectory
@@ -210,18 +225,21 @@ def keyframes(times, values) -> Trajectory:
     values = np.asarray(values, dtype=float)
     if times.ndim != 1 or len(times) < 1 or len(values) != len(times) or np.any(np.diff(times) <= 0):
         raise ValueError("keyframes need increasing times and one value per time")
-    zero = np.zeros_like(values[0])
+    last = len(times) - 1
 
     def trajectory(t):
-        if t <= times[0]:
-            return values[0], zero, zero
-        if t >= times[-1]:
-            return values[-1], zero, zero
-        k = int(np.searchsorted(times, t, side="right")) - 1
-        span = times[k + 1] - times[k]
-        delta = values[k + 1] - values[k]
-        blend, rate, curve = min_jerk((t - times[k]) / span, span)
-        return values[k] + delta * blend, delta * rate, delta * curve
+        at = np.atleast_1d(np.asarray(t, dtype=float))
+        k = np.clip(np.searchsorted(times, at, side="right") - 1, 0, last)
+        following = np.minimum(k + 1, last)
+        moving = (at > times[0]) & (at < times[-1])   # held before the first keyframe and after the last
+        span = np.where(moving, times[following] - times[k], 1.0)
+        blend, rate, curve = min_jerk(np.where(moving, (at - times[k]) / span, 0.0), span)
+        delta = values[following] - values[k]
+        held = values[np.where(at <= times[0], 0, last)]
+        moving, blend, rate, curve = (a.reshape(a.shape + (1,) * (values.ndim - 1)) for a in (moving, blend, rate, curve))
+        out = (np.where(moving, values[k] + delta * blend, held), np.where(moving, delta * rate, 0.0),
+               np.where(moving, delta * curve, 0.0))
+        return out if np.ndim(t) else tuple(a[0] for a in out)
 
     return trajectory
 
