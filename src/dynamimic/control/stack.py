@@ -37,9 +37,10 @@ class WhileSwinging:
         return self.stack.schedule(self.frame).swinging(t)
 
 
-@dataclass
+@dataclass(frozen=True, eq=False)
 class TaskEntry:
-    """A task, its priority and the time windows where it is in the stack."""
+    """A task, its priority and the time windows where it is in the stack (fixed: Stack.task_levels
+    keeps its grouping of the active entries)."""
 
     task: object
     priority: float
@@ -140,19 +141,26 @@ class ContactSchedule:
 class Stack:
     contacts: list[ContactSchedule]
     tasks: list[TaskEntry] = field(default_factory=list)
+    _grouped: dict = field(default_factory=dict, repr=False)   # active entries -> task_levels' answer
 
     def add(self, task, priority: float, windows=ALWAYS) -> None:
         self.tasks.append(TaskEntry(task, priority, tuple(windows)))
 
     def task_levels(self, t: float) -> list[tuple[float, list]]:
-        """The active tasks grouped into levels by priority, highest priority first."""
-        active = sorted((e for e in self.tasks if e.active(t)), key=lambda e: e.priority)
-        levels: list[tuple[float, list]] = []
-        for e in active:
-            if levels and levels[-1][0] == e.priority:
-                levels[-1][1].append(e.task)
-            else:
-                levels.append((e.priority, [e.task]))
+        """The active tasks grouped into levels by priority, highest priority first (read-only: the same
+        lists while the same entries are active, the control loop asks at every step)."""
+        active = tuple(e for e in self.tasks if e.active(t))
+        levels = self._grouped.get(active)
+        if levels is None:
+            levels = []
+            for e in sorted(active, key=lambda e: e.priority):
+                if levels and levels[-1][0] == e.priority:
+                    levels[-1][1].append(e.task)
+                else:
+                    levels.append((e.priority, [e.task]))
+            if len(self._grouped) >= 64:
+                self._grouped.clear()
+            self._grouped[active] = levels
         return levels
 
     def schedule(self, frame: str) -> ContactSchedule:
