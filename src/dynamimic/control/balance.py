@@ -231,10 +231,11 @@ HULL_TOLERANCE = 5e-4  # m
 
 
 def height_target(reference: ReferenceTrajectory, z_shift: float):
-    """The COM height of the reference, shifted by the start's floor shift (loop.floor_shift)."""
+    """The COM height of the reference, shifted by the start's floor shift (loop.floor_shift), as lists of
+    floats (ComTask.rows then needs no numpy operation: ~1.5 µs each in the loop)."""
     def target(t: float):
-        c, cd, cdd = reference.com_state(t)
-        return np.array([0.0, 0.0, c[2] + z_shift]), cd, cdd
+        c, cd, cdd = (x.tolist() for x in reference.com_state(t))
+        return [0.0, 0.0, c[2] + z_shift], cd, cdd
     return target
 
 

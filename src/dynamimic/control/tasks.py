@@ -164,7 +164,10 @@ class ComTask:
         return f"ComTask({self.name!r}, axes={self.mask.astype(int).tolist()}, kp={self.kp:g})"
 
     def rows(self, t: float, state: State):
-        return self._com_rows(state, [np.asarray(x, dtype=float)[self._axes].tolist() for x in self.target(t)])
+        # (the target's entries picked one by one: a target of float lists, as height_target's, then needs
+        # no numpy operation; one of arrays gives numpy floats, the same numbers)
+        axes = self._axis_list
+        return self._com_rows(state, [[x[a] for a in axes] for x in self.target(t)])
 
     def _com_rows(self, state: State, target):
         """The rows from the target (c*, ċ*, c̈*) on the task's axes, as lists of floats: in Python floats,
