@@ -78,13 +78,16 @@ class BalanceTask(ComTask):
     def _reference_com(self, t: float) -> tuple[list[float], list[float], list[float]]:
         """The target (c*, ċ*, c̈*), 3 floats each: the x-y of the rule, the reference's height."""
         c, cd, cdd = (x.tolist() for x in self.reference.com_state(t))
-        frames = tuple(s.frame for s in self.schedules if s.active(t))
+        windows = [(s.frame, s.window_at(t)) for s in self.schedules]   # the contact window at t, or None
+        frames = tuple(f for f, window in windows if window is not None)
         if not frames or self._state is None:
             return c, cd, cdd
         if self._start is None:
             self._start = self._state.data.com[0][:2].tolist()
-        shift = self._weight_shift(t, frames)
-        point = self._start_blend(t, self._support_point(shift, (c, cd, cdd)))
+        shift = self._weight_shift(t, windows, frames)
+        point = self._support_point(shift, (c, cd, cdd))
+        if t < self.reference.start_blend:
+            point = self._start_blend(t, point)
         point = self._from_switch(t, (frames, shift[1]), point)
         inside = self._inside(point[0], frames)
         if inside is not None:   # held where the support allows, at rest
@@ -94,10 +97,9 @@ class BalanceTask(ComTask):
         return [px, py, c[2]], [vx, vy, cd[2]], [ax, ay, cdd[2]]
 
     def _start_blend(self, t: float, point):
-        """The reference's start blend (ReferenceTrajectory.blend) of the x-y point from the start's COM."""
+        """The reference's start blend (ReferenceTrajectory.blend) of the x-y point from the start's COM,
+        for t within it."""
         duration = self.reference.start_blend
-        if t >= duration:
-            return point
         s, ds, dds = min_jerk(t / duration, duration)
         (x, y), (vx, vy), (ax, ay) = point
         x0, y0 = self._start
@@ -114,8 +116,9 @@ class BalanceTask(ComTask):
         change fades out over SWITCH_BLEND s (minimum jerk), on top of those still fading (a weight shift
         that starts soon after a landing leaves the landing's blend as it was); `_reference_com` keeps
         the sum inside the hull of the soles in contact."""
-        self._switches = [(t0, offset) for t0, offset in self._switches if t - t0 < SWITCH_BLEND]
-        point = self._blended(t, point, self._switches)
+        if self._switches:
+            self._switches = [(t0, offset) for t0, offset in self._switches if t - t0 < SWITCH_BLEND]
+            point = self._blended(t, point, self._switches)
         if self._last is not None and self._last[0] != support:
             # where the target would be now, had nothing changed (from the last step; after a time with
             # no sole in contact, where the target is not kept, from where it was)
@@ -140,7 +143,8 @@ class BalanceTask(ComTask):
         """(p, ṗ, p̈): the target's x-y before the start blend and the hull (see the module's doc), from the
         reference COM's (c, ċ, c̈) `com` and the weight shift `shift` (_weight_shift). The soles stand
         still while in contact, so the point moves only through λ and the weight shift."""
-        centres = [self._centre(f) for f in self.surfaces]
+        placements = self._placements()
+        centres = [_centre(placements[f], centroid) for f, centroid in self._centroids.items()]
         (cx, cy, _), (vx, vy, _), (wx, wy, _) = com
         if len(centres) == 2:  # the soles' centres, whether in contact or not: no jump at a switch
             (x0, y0), (x1, y1) = centres
@@ -177,17 +181,13 @@ class BalanceTask(ComTask):
                          (1.0 - share) * a[1] - 2.0 * share_rate * v[1] + share_curve * gy])
         return p, v, a
 
-    def _centre(self, frame: str) -> tuple[float, float]:
-        """x-y of the sole's centroid in the world."""
-        M, (cx, cy, cz) = self._placements()[frame], self._centroids[frame]
-        return M[0] * cx + M[1] * cy + M[2] * cz + M[9], M[3] * cx + M[4] * cy + M[5] * cz + M[10]
-
-    def _weight_shift(self, t: float, frames: tuple) -> tuple[tuple, tuple]:
+    def _weight_shift(self, t: float, windows: list, frames: tuple) -> tuple[tuple, tuple]:
         """Before a sole lifts (the others staying), the share in [0, 1] of the target moved onto the
         stance soles with its two rates, and those soles. The share rises smoothly over SHIFT_PREVIEW s
         and is complete SHIFT_LEAD s before lift-off: a COM still between the feet when one lifts is
-        outside the support, and kp·(distance) asks for more than the ZMP can give."""
-        ends = {s.frame: s.window_at(t).end for s in self.schedules if s.frame in frames}
+        outside the support, and kp·(distance) asks for more than the ZMP can give. (`windows`: per
+        sole, its contact window at t or None; `frames`: the soles in contact.)"""
+        ends = {f: window.end for f, window in windows if window is not None}
         lifting = [f for f, end in ends.items() if end - t < SHIFT_PREVIEW]
         if len(lifting) != 1 or len(frames) < 2:
             return (0.0, 0.0, 0.0), ()
@@ -228,6 +228,12 @@ class BalanceTask(ComTask):
 
 
 HULL_TOLERANCE = 5e-4  # m
+
+
+def _centre(M: list[float], centroid: list[float]) -> tuple[float, float]:
+    """x-y in the world of a sole's centroid (in its frame), M its placement (12 floats: R's rows, p)."""
+    cx, cy, cz = centroid
+    return M[0] * cx + M[1] * cy + M[2] * cz + M[9], M[3] * cx + M[4] * cy + M[5] * cz + M[10]
 
 
 def height_target(reference: ReferenceTrajectory, z_shift: float):

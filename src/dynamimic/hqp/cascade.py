@@ -86,9 +86,7 @@ def solve_screened(levels: list[Level], n: int, previous: list[np.ndarray | None
     with an inequality row), the rows active at it (empty after a failure)."""
     out = _checked(levels, n, _cascade.screened_solve, *_arguments(levels), previous, n, max_rounds,
                    _interior_point, *_settings(), warm)
-    solution = _solution(out)
-    solution.info["screening_rounds"] = out["rounds"]
-    return solution, out["active"]
+    return _solution(out), out["active"]
 
 
 def _checked(levels: list[Level], n: int, compiled, *arguments) -> dict:
@@ -111,14 +109,12 @@ def _settings() -> tuple:
 
 
 def _solution(out: dict) -> Solution:
-    info = {key: out[key] for key in ("qp_solves", "qp_iterations", "fallbacks", "least_distance", "repaired",
-                                      "least_norm", "split")}
     failed = out["failed_level"]
     status, message = "optimal", ""
     if failed is not None:
         status = "solver_failure"
         message = f"daqp (exit flag {out['failed_exitflag']}) and PIQP both failed at level {failed}"
-    return Solution(out["x"], out["violations"], out["ends"], out["worst"], status, failed, message, info)
+    return Solution(out["x"], out["violations"], out["ends"], out["worst"], status, failed, message, out["info"])
 
 
 def _interior_point(H: np.ndarray, A: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray | None:

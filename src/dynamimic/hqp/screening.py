@@ -34,10 +34,11 @@ class WorkingSetSolver:
 
     def solve(self, levels: list[Level], n: int) -> Solution:
         # (only levels with inequality rows are screened, their equality rows always in)
-        previous = [self._keep.get((lvl.name, lvl.rows)) for lvl in levels]
+        keys = [(lvl.name, lvl.A.shape[0]) for lvl in levels]
+        previous = [self._keep.get(key) for key in keys]
         warm = self._warm if self.warm_start else _cascade.WarmStarts()
         sol, active = solve_screened(levels, n, previous, self.max_rounds, warm)
-        for lvl, rows in zip(levels, active):
+        for key, rows in zip(keys, active):
             if rows is not None:
-                self._keep[(lvl.name, lvl.rows)] = rows
+                self._keep[key] = rows
         return sol

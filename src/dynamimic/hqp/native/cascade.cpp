@@ -1303,13 +1303,15 @@ struct Hierarchy {
         out["worst"] = std::move(worst);
         out["failed_level"] = result.failed_level < 0 ? py::object(py::none()) : py::int_(result.failed_level);
         out["failed_exitflag"] = result.failed_exitflag;
-        out["qp_solves"] = result.count.qp_solves;
-        out["fallbacks"] = result.count.fallbacks;
-        out["least_distance"] = result.count.least_distance;
-        out["repaired"] = result.count.repaired;
-        out["qp_iterations"] = result.count.qp_iterations;
-        out["least_norm"] = result.least_norm;
-        out["split"] = result.split;
+        py::dict info;   // Solution.info as it is
+        info["qp_solves"] = result.count.qp_solves;
+        info["qp_iterations"] = result.count.qp_iterations;
+        info["fallbacks"] = result.count.fallbacks;
+        info["least_distance"] = result.count.least_distance;
+        info["repaired"] = result.count.repaired;
+        info["least_norm"] = result.least_norm;
+        info["split"] = result.split;
+        out["info"] = info;
         return out;
     }
 };
@@ -1373,7 +1375,7 @@ py::dict screened_solve_py(const std::vector<py::array>& As_given, const std::ve
             opt.fallback = true;
             result = solve(h.levels(std::vector<const bool*>(h.size(), nullptr)), n, opt);
             py::dict out = h.outputs(result);
-            out["rounds"] = rounds;
+            out["info"]["screening_rounds"] = rounds;
             out["active"] = py::list();
             return out;
         }
@@ -1410,7 +1412,7 @@ py::dict screened_solve_py(const std::vector<py::array>& As_given, const std::ve
         active.append(rows);
     }
     py::dict out = h.outputs(result, values);
-    out["rounds"] = rounds;
+    out["info"]["screening_rounds"] = rounds;
     out["active"] = active;
     return out;
 }
