@@ -466,6 +466,7 @@ def test_the_compiled_physical_rows_match_the_model_written_out(talos, friction)
     an answer read back (τ, the vertex forces, their normal force and moment for the ZMP)."""
     from dynamimic.control.contacts import SoleContact
     from dynamimic.control.inverse_dynamics import PhysicalRows
+    from dynamimic.control.tasks import State
 
     model, data = talos.model, talos.model.createData()
     rng = np.random.default_rng(3)
@@ -484,7 +485,7 @@ def test_the_compiled_physical_rows_match_the_model_written_out(talos, friction)
     scale = rng.uniform(0.01, 0.1, len(torque_rows))
     rows = PhysicalRows([c.sole_rows for c in contacts], model.nv, 110.0, torque_rows, scale)
     dyn_A, contact_A, rhs, torque_A, torque_lo, torque_hi, vertices = rows.rows(
-        data.M, data.nle, v, [c.frame_terms(model, data) for c in contacts])
+        data.M, data.nle, v, [c.frame_terms(State(0.0, q, v, model, data)) for c in contacts])
 
     n = model.nv + sum(c.n_forces for c in contacts)
     assert rows.variables == n and dyn_A.shape == (model.nv, n) and contact_A.shape == (12, model.nv)   # on q̈ alone

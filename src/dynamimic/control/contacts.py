@@ -59,14 +59,15 @@ class SoleContact:
         """Number of force variables."""
         return self.per_vertex * len(self.vertices)
 
-    def frame_terms(self, model, data) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(J_c, J̇_c q̇, p, R) of the sole at the state in `data`: its Jacobian (6 × nv) and classical
-        acceleration drift, world-aligned, and its placement. The contact's rows, eq. (2) and (3), are
-        built from them by the compiled `sole_rows` (inverse_dynamics.PhysicalRows)."""
+    def frame_terms(self, state) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(J_c, J̇_c q̇, p, R) of the sole at the state (tasks.State, its Pinocchio data filled): its Jacobian
+        (6 × nv) and classical acceleration drift, world-aligned, and its placement. The contact's rows,
+        eq. (2) and (3), are built from them by the compiled `sole_rows` (inverse_dynamics.PhysicalRows)."""
+        model, data = state.model, state.data
         J = pin.getFrameJacobian(model, data, self.frame_id, LWA)
-        M = data.oMf[self.frame_id]
         drift = pin.getFrameClassicalAcceleration(model, data, self.frame_id, LWA).vector
-        return J, drift, M.translation, M.rotation
+        R, p = state.pose(self.frame_id)
+        return J, drift, p, R
 
 
 def _pyramid(mu: float) -> np.ndarray:

@@ -239,7 +239,7 @@ class InverseDynamics:
         contacts = list(self.active.values())
         physical = self._physical_rows(contacts)
         dyn_A, contact_A, contact_rhs, torque_A, torque_lo, torque_hi, positions = physical.rows(
-            data.M, data.nle, state.v, [c.frame_terms(model, data) for c in contacts])
+            data.M, data.nle, state.v, [c.frame_terms(state) for c in contacts])
         n, b = physical.variables, data.nle
         # (Level.of_arrays: the arrays are the compiled rows' and the tasks' own, float64 of the right shapes)
         free_flyer = -b[:6]

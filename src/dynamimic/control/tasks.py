@@ -33,6 +33,7 @@ class State:
     model: pin.Model
     data: pin.Data
     _com: tuple | None = field(default=None, repr=False)   # see com
+    _poses: dict = field(default_factory=dict, repr=False)        # see pose
     _placements: dict = field(default_factory=dict, repr=False)   # see placement
 
     def com(self) -> tuple[list[float], list[float], list[float], np.ndarray]:
@@ -43,14 +44,23 @@ class State:
             self._com = (data.com[0].tolist(), data.vcom[0].tolist(), data.acom[0].tolist(), data.Jcom)
         return self._com
 
+    def pose(self, frame_id: int) -> tuple[np.ndarray, np.ndarray]:
+        """(R, p): the frame's placement at this step, read from the data once a step (the contacts' rows,
+        the balance target, the operational tasks, the contact gates and the loop's checks all read
+        the soles': ~1.5 µs a read of Pinocchio's data in the loop)."""
+        pose = self._poses.get(frame_id)
+        if pose is None:
+            M = self.data.oMf[frame_id]
+            pose = self._poses[frame_id] = (M.rotation, M.translation)
+        return pose
+
     def placement(self, frame_id: int) -> list[float]:
-        """The frame's placement as 12 floats, R's rows then p, read from the data once a step (the balance
-        target, the contact gates and the loop's checks all read the soles')."""
+        """The frame's placement (pose) as 12 floats, R's rows then p."""
         placement = self._placements.get(frame_id)
         if placement is None:
-            M = self.data.oMf[frame_id]
-            (r0, r1, r2), p = M.rotation.tolist(), M.translation.tolist()
-            placement = self._placements[frame_id] = r0 + r1 + r2 + p
+            R, p = self.pose(frame_id)
+            (r0, r1, r2), position = R.tolist(), p.tolist()
+            placement = self._placements[frame_id] = r0 + r1 + r2 + position
         return placement
 
 
@@ -131,15 +141,15 @@ class OperationalTask:
         J = pin.getFrameJacobian(model, data, self.frame_id, LWA)
         vel = J.dot(state.v)   # (ndarray.dot: on these small arrays, @ costs 1-2 µs more a product)
         drift = pin.getFrameClassicalAcceleration(model, data, self.frame_id, LWA).vector
-        M = data.oMf[self.frame_id]
+        R, p = state.pose(self.frame_id)
         rows = self._compiled(model.nv)
         rpy_terms = None
         if rows.orientation:
-            rpy = pin.rpy.matrixToRpy(M.rotation)
+            rpy = pin.rpy.matrixToRpy(R)
             E_inv = pin.rpy.computeRpyJacobianInverse(rpy, LWA)
             rpy_rate = E_inv.dot(vel[3:])
             rpy_terms = (rpy, E_inv, rpy_rate, pin.rpy.computeRpyJacobianTimeDerivative(rpy, rpy_rate, LWA))
-        return rows.rows(J, vel, drift, M.translation, x_ref, xd_ref, xdd_ref, rpy_terms)
+        return rows.rows(J, vel, drift, p, x_ref, xd_ref, xdd_ref, rpy_terms)
 
     def _compiled(self, nv: int) -> OperationalRows:
         """The rows' arithmetic compiled (native/rows.cpp), for the gains and selection as they are."""
