@@ -148,7 +148,8 @@ class OperationalTask:
             rpy = pin.rpy.matrixToRpy(R)
             E_inv = pin.rpy.computeRpyJacobianInverse(rpy, LWA)
             rpy_rate = E_inv.dot(vel[3:])
-            rpy_terms = (rpy, E_inv, rpy_rate, pin.rpy.computeRpyJacobianTimeDerivative(rpy, rpy_rate, LWA))
+            E_dot = pin.rpy.computeRpyJacobianTimeDerivative(rpy, rpy_rate, LWA)
+            rpy_terms = (rpy, rpy_rate, E_inv.dot(J[3:]), E_inv.dot(drift[3:] - E_dot.dot(rpy_rate)))
         return rows.rows(J, vel, drift, p, x_ref, xd_ref, xdd_ref, rpy_terms)
 
     def _compiled(self, nv: int) -> OperationalRows:

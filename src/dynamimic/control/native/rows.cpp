@@ -297,9 +297,12 @@ double floor_mod(double a, double b) {
 // An operational task's rows (tasks.OperationalTask says what they are), the rows of its selection Sx only.
 // Given the frame's Jacobian J (6 × nv, world-aligned), its velocity J v, classical acceleration drift,
 // position and the target (x*, ẋ*, ẍ*) as 6-vectors, and for the orientation rows the roll-pitch-yaw
-// terms from Pinocchio (φ, E⁻¹, φ̇, Ė): the position rows J_lin q̈ = p̈* + λv (ṗ* − ṗ) + λp (p* − p) −
-// drift, the orientation rows E⁻¹ J_ang q̈ = φ̈* + λv (φ̇* − φ̇) + λp wrap(φ* − φ) − E⁻¹ (drift_ang − Ė φ̇).
-// One call where numpy took some twenty operations; the position rows as numpy evaluates them.
+// terms (φ, φ̇, E⁻¹ J_ang, E⁻¹ (drift_ang − Ė φ̇)): the position rows J_lin q̈ = p̈* + λv (ṗ* − ṗ) +
+// λp (p* − p) − drift, the orientation rows E⁻¹ J_ang q̈ = φ̈* + λv (φ̇* − φ̇) + λp wrap(φ* − φ) −
+// E⁻¹ (drift_ang − Ė φ̇). One call where numpy took some twenty operations, as numpy evaluates them. (The
+// orientation terms' matrix products stay numpy's: its BLAS rounds them with fused multiply-adds, and
+// products of Eigen's compiled without them differed in the last bit, which moved a whole clip's
+// reshaping.)
 class OperationalRows {
   public:
     OperationalRows(double kp, double kd, const std::vector<bool>& mask, Eigen::Index nv) : kp_(kp), kd_(kd), nv_(nv) {
@@ -327,12 +330,12 @@ class OperationalRows {
         for (int i = 0; i < 3; ++i) rhs[i] = xdd[i] + kd_ * (xd[i] - vel[i]) + kp_ * (x[i] - p[i]) - drift[i];
         if (orientation_) {
             if (!py::isinstance<py::tuple>(rpy_terms) || py::len(rpy_terms) != 4)
-                throw std::invalid_argument("OperationalRows.rows: orientation rows need (rpy, E⁻¹, rpy rate, Ė)");
+                throw std::invalid_argument("OperationalRows.rows: orientation rows need (rpy, rpy rate, E⁻¹ J_ang, "
+                                            "E⁻¹ (drift_ang − Ė φ̇))");
             const py::tuple terms = py::reinterpret_borrow<py::tuple>(rpy_terms);
-            const Vec3 rpy = in(terms[0], 3, 1, "rpy must have 3 entries"), rate = in(terms[2], 3, 1, "the rpy rate must have 3 entries");
-            const Mat3 E_inv = in(terms[1], 3, 3, "E⁻¹ must be 3 × 3"), E_dot = in(terms[3], 3, 3, "Ė must be 3 × 3");
-            A6.bottomRows(3).noalias() = E_inv * J.bottomRows(3);
-            const Vec3 corrected = E_inv * (drift.tail<3>() - E_dot * rate);
+            const Vec3 rpy = in(terms[0], 3, 1, "rpy must have 3 entries"), rate = in(terms[1], 3, 1, "the rpy rate must have 3 entries");
+            A6.bottomRows(3) = in(terms[2], 3, nv_, "E⁻¹ J_ang must be 3 × nv");
+            const Vec3 corrected = in(terms[3], 3, 1, "E⁻¹ (drift_ang − Ė φ̇) must have 3 entries");
             for (int i = 0; i < 3; ++i) {
                 const double error = floor_mod(x[3 + i] - rpy[i] + M_PI, 2.0 * M_PI) - M_PI;   // tasks._wrap
                 rhs[3 + i] = xdd[3 + i] + kd_ * (xd[3 + i] - rate[i]) + kp_ * error - corrected[i];
