@@ -636,7 +636,8 @@ def test_trajectories_at_many_instants_are_those_at_each_instant(talos):
                          [(Window(0.4, 1.2), sinusoid([0.02, 0.03], 1.5)), (Window(1.5, 2.2), constant([0.0, 0.1]))], 50.0)
     target = stack.tasks[-1].task.target
     hand = talos.frame_id("arm_right_7_link")
-    for a, b in zip(reference.frame_states(hand, times), zip(*(reference.frame_state(hand, t) for t in times))):
+    beyond = np.r_[-0.5, times, 3.0]   # before and after the clip too
+    for a, b in zip(reference.frame_states(hand, beyond), zip(*(reference.frame_state(hand, t) for t in beyond))):
         np.testing.assert_array_equal(a, np.array(b))
     instants = [k * 1e-3 for k in (0, 450, 1000, 1300, 1900, 2400)]   # the loop's
     one_at_a_time = {t: tuple(np.copy(a) for a in target(t)) for t in instants}

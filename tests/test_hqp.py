@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dynamimic.hqp import HqpInputError, Level, solve, solve_reference
+from dynamimic.hqp import HqpInputError, Level, WorkingSetSolver, solve, solve_reference
 
 # Tolerances held: equality-only hierarchies match the closed-form cascade to 1e-7; on mixed random
 # hierarchies the fast path and the reference agree on every level's slack norm to 1e-4 relative to
@@ -239,6 +239,16 @@ def test_bad_levels_name_the_level(make, message, solver):
         solver([good, make()], 2)
 
 
+@pytest.mark.parametrize("solver", [solve, solve_reference, lambda levels, n: WorkingSetSolver().solve(levels, n)])
+def test_a_level_made_from_arrays_of_wrong_shapes_is_named_by_the_solver(solver):
+    """Level.of_arrays takes the arrays as they are (the control loop's levels); a solver given one whose
+    bounds do not match A's rows names it."""
+    good = Level(np.eye(2), np.zeros(2), np.ones(2), "good")
+    bad = Level.of_arrays(np.eye(2), np.zeros(3), np.zeros(3), "task")
+    with pytest.raises(HqpInputError, match="level 1 'task': A has shape \\(2, 2\\), lb \\(3,\\)"):
+        solver([good, bad], 2)
+
+
 def test_column_mismatch_names_the_level():
     with pytest.raises(HqpInputError, match="level 1 'b': A has 4 columns, expected at most 3"):
         solve([Level(np.ones((1, 3)), [0.0], [0.0], "a"), Level(np.ones((1, 4)), [0.0], [0.0], "b")], 3)
@@ -248,7 +258,6 @@ def test_a_level_narrower_than_the_variables_acts_on_the_leading_ones():
     """A level whose A has k < n columns is the level with A widened by zero columns: the fast cascade,
     screened or not, gives the same x to the bit (it widens A itself), the reference solver the same x,
     and the variables are counted from the widest level where n is not given."""
-    from dynamimic.hqp import WorkingSetSolver
 
     rng = np.random.default_rng(5)
     narrowed = 0
@@ -275,7 +284,6 @@ def test_a_level_narrower_than_the_variables_acts_on_the_leading_ones():
 def test_working_set_screening_gives_the_full_hierarchys_answer():
     """WorkingSetSolver leaves out rows inactive at the last solve; over a drifting sequence of problems
     (as in a control loop) its slacks equal the plain solve's, and no row it left out is violated."""
-    from dynamimic.hqp import WorkingSetSolver
 
     rng = np.random.default_rng(7)
     for _ in range(20):
@@ -294,7 +302,6 @@ def test_warm_started_qps_give_the_cold_answers_in_fewer_iterations():
     """WorkingSetSolver starts each level's QP from the rows active at the same QP's last answer: over a
     slowly drifting sequence whose answers hold 10-20 bounds active, its answers are those of the same
     solver started cold, in fewer daqp iterations."""
-    from dynamimic.hqp import WorkingSetSolver
 
     rng = np.random.default_rng(3)
     n = 30

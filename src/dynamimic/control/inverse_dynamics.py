@@ -312,7 +312,9 @@ class InverseDynamics:
             else:
                 A, name = self._stacked(tasks, [J for J, _ in rows])
                 rhs = np.concatenate([r for _, r in rows])
-            levels.append(Level.of_arrays(A, rhs, rhs, name, self.options.task_damping))
+            # (any task's rows as arrays: np.asarray returns our tasks' own; the shapes are the solver's to check)
+            rhs = np.asarray(rhs, dtype=float)
+            levels.append(Level.of_arrays(np.asarray(A, dtype=float), rhs, rhs, name, self.options.task_damping))
         # Lowest level: where the tasks leave the motion free, the robot does not accelerate. Without it
         # the least-norm tie-break would trade ‖f‖ for ‖q̈‖ and let a task-free robot sag.
         levels.append(self._rest)

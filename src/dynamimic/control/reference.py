@@ -194,9 +194,9 @@ class ReferenceTrajectory:
 
     def frame_states(self, frame_id: int, times: np.ndarray):
         """(x_o, ẋ_o, ẍ_o) at each of the instants `times`, (len(times), 6) arrays: the values frame_state
-        gives at each."""
+        gives at each (clipped to the clip, as there)."""
         return self._evaluate(("frame", frame_id), self.frame(frame_id), self._frame_origins[frame_id],
-                              np.asarray(times, dtype=float))
+                              np.clip(np.asarray(times, dtype=float), 0.0, self.duration))
 
     def _frame_origin(self, frame_id: int) -> tuple:
         """_origin's two ways to a frame's start pose, its roll-pitch-yaw unwrapped next to the spline's."""

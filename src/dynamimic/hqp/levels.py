@@ -181,6 +181,10 @@ def check_levels(levels: list[Level], n: int | None) -> int:
     the first level that fails)."""
     n = number_of_variables(levels, n)
     for k, lvl in enumerate(levels):
+        m = lvl.A.shape[0] if lvl.A.ndim == 2 else -1
+        if m < 0 or lvl.lb.shape != (m,) or lvl.ub.shape != (m,):   # (a level made by of_arrays is not checked)
+            raise HqpInputError(f"level {k} {lvl.name!r}: A has shape {lvl.A.shape}, lb {lvl.lb.shape} and ub "
+                                f"{lvl.ub.shape}: expected a 2-D A and one bound of each a row")
         if lvl.A.shape[1] > n and lvl.rows:
             raise HqpInputError(f"level {k} {lvl.name!r}: A has {lvl.A.shape[1]} columns, expected at most {n}")
         lvl.check()
