@@ -130,8 +130,11 @@ class PhysicalRows {
         const size_t c = soles_.size();
         if (frames.size() != c) throw std::invalid_argument("PhysicalRows.rows: one (J, drift, p, R) a sole");
         std::vector<py::object> keep;
-        const View M = view(M_in, nv_, nv_, "M must be nv × nv", keep, "PhysicalRows.rows");
-        const Vec b = view(b_in, nv_, 1, "b must have nv entries", keep, "PhysicalRows.rows"), v = view(v_in, nv_, 1, "v must have nv entries", keep, "PhysicalRows.rows");
+        auto in = [&](py::handle h, Eigen::Index rows, Eigen::Index cols, const char* what) {
+            return view(h, rows, cols, what, keep, "PhysicalRows.rows");
+        };
+        const View M = in(M_in, nv_, nv_, "M must be nv × nv");
+        const Vec b = in(b_in, nv_, 1, "b must have nv entries"), v = in(v_in, nv_, 1, "v must have nv entries");
         RowMat dynamics(nv_, n_), contacts(6 * c, nv_);
         Vec rhs(6 * c);
         dynamics.leftCols(nv_) = M;
@@ -140,10 +143,10 @@ class PhysicalRows {
         for (size_t i = 0; i < c; ++i) {
             const py::tuple frame = frames[i];
             if (frame.size() != 4) throw std::invalid_argument("PhysicalRows.rows: a sole's terms are (J, drift, p, R)");
-            const RowMat J = view(frame[0], 6, nv_, "a sole's J must be 6 × nv", keep, "PhysicalRows.rows");
-            const Vec drift = view(frame[1], 6, 1, "a sole's drift must have 6 entries", keep, "PhysicalRows.rows");
-            const Vec3 p = view(frame[2], 3, 1, "a sole's p must have 3 entries", keep, "PhysicalRows.rows");
-            const Mat3 R = view(frame[3], 3, 3, "a sole's R must be 3 × 3", keep, "PhysicalRows.rows");
+            const RowMat J = in(frame[0], 6, nv_, "a sole's J must be 6 × nv");
+            const Vec drift = in(frame[1], 6, 1, "a sole's drift must have 6 entries");
+            const Vec3 p = in(frame[2], 3, 1, "a sole's p must have 3 entries");
+            const Mat3 R = in(frame[3], 3, 3, "a sole's R must be 3 × 3");
             contacts.middleRows(6 * i, 6) = J;
             RowMat vertices;
             const Eigen::Index k = soles_[i].forces();
@@ -171,8 +174,11 @@ class PhysicalRows {
     py::tuple outcome(py::handle dynamics_in, py::handle b_in, py::handle x_in, const py::sequence& positions) const {
         if (positions.size() != soles_.size()) throw std::invalid_argument("PhysicalRows.outcome: one positions a sole");
         std::vector<py::object> keep;
-        const View dynamics = view(dynamics_in, nv_, n_, "the dynamics must be nv × n", keep, "PhysicalRows.outcome");
-        const Vec b = view(b_in, nv_, 1, "b must have nv entries", keep, "PhysicalRows.outcome"), x = view(x_in, n_, 1, "x must have n entries", keep, "PhysicalRows.outcome");
+        auto in = [&](py::handle h, Eigen::Index rows, Eigen::Index cols, const char* what) {
+            return view(h, rows, cols, what, keep, "PhysicalRows.outcome");
+        };
+        const View dynamics = in(dynamics_in, nv_, n_, "the dynamics must be nv × n");
+        const Vec b = in(b_in, nv_, 1, "b must have nv entries"), x = in(x_in, n_, 1, "x must have n entries");
         Vec tau = dynamics.bottomRows(nv_ - 6) * x + b.tail(nv_ - 6);
         py::list forces;
         double normal = 0.0;
@@ -181,7 +187,7 @@ class PhysicalRows {
         for (size_t i = 0; i < soles_.size(); ++i) {
             const Eigen::Index k = soles_[i].forces();
             RowMat f = soles_[i].vertex_forces(x.segment(col, k) * unit_);
-            const View p = view(positions[i], f.rows(), 3, "a sole's positions must be np × 3", keep, "PhysicalRows.outcome");
+            const View p = in(positions[i], f.rows(), 3, "a sole's positions must be np × 3");
             normal += f.col(2).sum();
             moment += p.leftCols(2).transpose() * f.col(2);
             forces.append(py::cast(std::move(f)));
@@ -337,7 +343,7 @@ class OperationalRows {
             A6.bottomRows(3) = in(terms[2], 3, nv_, "E⁻¹ J_ang must be 3 × nv");
             const Vec3 corrected = in(terms[3], 3, 1, "E⁻¹ (drift_ang − Ė φ̇) must have 3 entries");
             for (int i = 0; i < 3; ++i) {
-                const double error = floor_mod(x[3 + i] - rpy[i] + M_PI, 2.0 * M_PI) - M_PI;   // tasks._wrap
+                const double error = floor_mod(x[3 + i] - rpy[i] + M_PI, 2.0 * M_PI) - M_PI;   // (φ* − φ + π) % 2π − π
                 rhs[3 + i] = xdd[3 + i] + kd_ * (xd[3 + i] - rate[i]) + kp_ * error - corrected[i];
             }
         }
