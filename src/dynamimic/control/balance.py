@@ -58,7 +58,6 @@ class BalanceTask(ComTask):
         self.surfaces = {c.frame: c for c in robot.contacts}   # in the robot's order
         # the soles' centroids in their frames: R c + p gives one in the world (_centre)
         self._centroids = {c.frame: c.vertices.mean(axis=0).tolist() for c in robot.contacts}
-        self._placed: tuple[State | None, dict] = (None, {})   # (state, the soles' placements at it): see _placements
         self.margin = margin
         self._state: State | None = None
         self._hulls: dict[tuple, tuple] = {}   # soles -> (placements, edges, centre) of their hull: they barely move in contact
@@ -143,8 +142,8 @@ class BalanceTask(ComTask):
         """(p, ṗ, p̈): the target's x-y before the start blend and the hull (see the module's doc), from the
         reference COM's (c, ċ, c̈) `com` and the weight shift `shift` (_weight_shift). The soles stand
         still while in contact, so the point moves only through λ and the weight shift."""
-        placements = self._placements()
-        centres = [_centre(placements[f], centroid) for f, centroid in self._centroids.items()]
+        state = self._state   # (State.placement: each sole's placement read once a step)
+        centres = [_centre(state.placement(c.frame_id), self._centroids[f]) for f, c in self.surfaces.items()]
         (cx, cy, _), (vx, vy, _), (wx, wy, _) = com
         if len(centres) == 2:  # the soles' centres, whether in contact or not: no jump at a switch
             (x0, y0), (x1, y1) = centres
@@ -207,24 +206,13 @@ class BalanceTask(ComTask):
         """The edges and the centre of the hull of these soles' vertices (_hull_edges), recomputed when a
         sole has moved (an entry of its placement) more than HULL_TOLERANCE from where it was: a
         contact's drift is a fraction of a millimetre."""
-        placed = self._placements()
-        placements = [placed[f] for f in frames]
+        placements = [self._state.placement(self.surfaces[f].frame_id) for f in frames]
         cached = self._hulls.get(frames)
         if cached is None or any(max(map(abs, map(sub, a, b))) > HULL_TOLERANCE for a, b in zip(cached[0], placements)):
             points = np.vstack([self.surfaces[f].vertices @ np.reshape(M[:9], (3, 3)).T + M[9:]
                                 for f, M in zip(frames, placements)])
             cached = self._hulls[frames] = (placements, *_hull_edges(ConvexHull(points[:, :2]), self.margin))
         return cached[1:]
-
-    def _placements(self) -> dict[str, list[float]]:
-        """Every sole's placement at this step, R's rows then p (12 floats: State.placement): the support
-        point and the hull both need them."""
-        state, placements = self._placed
-        if state is not self._state:
-            state = self._state
-            placements = {f: state.placement(c.frame_id) for f, c in self.surfaces.items()}
-            self._placed = (state, placements)
-        return placements
 
 
 HULL_TOLERANCE = 5e-4  # m

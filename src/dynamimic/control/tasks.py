@@ -125,12 +125,13 @@ class OperationalTask:
     def __init__(self, name: str, frame_id: int, mask, target: Trajectory, kp: float):
         self.name = name
         self.frame_id = frame_id
-        self.mask = np.asarray(mask, dtype=bool)
+        self.mask = np.array(mask, dtype=bool)
         if self.mask.shape != (6,) or not self.mask.any():
             raise ValueError(f"task {name!r}: the selection Sx needs 6 entries, at least one selected")
+        self.mask.setflags(write=False)   # (a new selection is a new array: _compiled sees it)
         self.target = target
         self.kp, self.kd = kp, derivative_gain(kp)
-        self._rows: tuple[tuple, OperationalRows] | None = None   # (gains, selection, nv), compiled rows: see _compiled
+        self._rows: tuple | None = None   # ((kp, kd, nv), the selection, its compiled rows): see _compiled
 
     def __repr__(self):
         return f"OperationalTask({self.name!r}, frame {self.frame_id}, Sx={self.mask.astype(int).tolist()}, kp={self.kp:g})"
@@ -154,10 +155,10 @@ class OperationalTask:
 
     def _compiled(self, nv: int) -> OperationalRows:
         """The rows' arithmetic compiled (native/rows.cpp), for the gains and selection as they are."""
-        key = (self.kp, self.kd, tuple(self.mask.tolist()), nv)
-        if self._rows is None or self._rows[0] != key:
-            self._rows = (key, OperationalRows(self.kp, self.kd, self.mask.tolist(), nv))
-        return self._rows[1]
+        key = (self.kp, self.kd, nv)
+        if self._rows is None or self._rows[0] != key or self._rows[1] is not self.mask:
+            self._rows = (key, self.mask, OperationalRows(self.kp, self.kd, self.mask.tolist(), nv))
+        return self._rows[2]
 
 
 class ComTask:
