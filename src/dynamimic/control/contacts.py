@@ -63,9 +63,7 @@ class SoleContact:
         """(J_c, J̇_c q̇, p, R) of the sole at the state (tasks.State, its Pinocchio data filled): its Jacobian
         (6 × nv) and classical acceleration drift, world-aligned, and its placement. The contact's rows,
         eq. (2) and (3), are built from them by the compiled `sole_rows` (inverse_dynamics.PhysicalRows)."""
-        model, data = state.model, state.data
-        J = pin.getFrameJacobian(model, data, self.frame_id, LWA)
-        drift = pin.getFrameClassicalAcceleration(model, data, self.frame_id, LWA).vector
+        J, drift = state.frame_jacobian(self.frame_id)
         R, p = state.pose(self.frame_id)
         return J, drift, p, R
 

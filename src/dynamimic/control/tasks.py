@@ -34,6 +34,7 @@ class State:
     data: pin.Data
     _com: tuple | None = field(default=None, repr=False)   # see com
     _poses: dict = field(default_factory=dict, repr=False)        # see pose
+    _jacobians: dict = field(default_factory=dict, repr=False)    # see frame_jacobian
     _placements: dict = field(default_factory=dict, repr=False)   # see placement
 
     def com(self) -> tuple[list[float], list[float], list[float], np.ndarray]:
@@ -53,6 +54,16 @@ class State:
             M = self.data.oMf[frame_id]
             pose = self._poses[frame_id] = (M.rotation, M.translation)
         return pose
+
+    def frame_jacobian(self, frame_id: int) -> tuple[np.ndarray, np.ndarray]:
+        """(J, J̇ q̇): the frame's Jacobian (6 × nv) and classical acceleration drift, world-aligned, from
+        Pinocchio once a step (a swinging sole's position and orientation tasks both need them)."""
+        terms = self._jacobians.get(frame_id)
+        if terms is None:
+            model, data = self.model, self.data
+            terms = self._jacobians[frame_id] = (pin.getFrameJacobian(model, data, frame_id, LWA),
+                                                 pin.getFrameClassicalAcceleration(model, data, frame_id, LWA).vector)
+        return terms
 
     def placement(self, frame_id: int) -> list[float]:
         """The frame's placement (pose) as 12 floats, R's rows then p."""
@@ -137,13 +148,11 @@ class OperationalTask:
         return f"OperationalTask({self.name!r}, frame {self.frame_id}, Sx={self.mask.astype(int).tolist()}, kp={self.kp:g})"
 
     def rows(self, t: float, state: State):
-        model, data = state.model, state.data
         x_ref, xd_ref, xdd_ref = self.target(t)
-        J = pin.getFrameJacobian(model, data, self.frame_id, LWA)
+        J, drift = state.frame_jacobian(self.frame_id)
         vel = J.dot(state.v)   # (ndarray.dot: on these small arrays, @ costs 1-2 µs more a product)
-        drift = pin.getFrameClassicalAcceleration(model, data, self.frame_id, LWA).vector
         R, p = state.pose(self.frame_id)
-        rows = self._compiled(model.nv)
+        rows = self._compiled(state.model.nv)
         rpy_terms = None
         if rows.orientation:
             rpy = pin.rpy.matrixToRpy(R)
