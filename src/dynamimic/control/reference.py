@@ -86,9 +86,8 @@ class ReferenceTrajectory:
         t = self._clip(t)
         at = self._on_the_grid(t)
         if at is not None:
-            table = self._tables.get((key, at[0]))
-            if table is None:
-                table = self._tabulate(key, spline, origin, at[0])
+            table = self._tables.get((key, at[0])) or self._tabulate(
+                key, at[0], lambda times: self._evaluate(key, spline, origin, times))
             return table[at[1]]
         if (key, t) not in self._memos:
             if len(self._memos) >= 32:
@@ -112,13 +111,7 @@ class ReferenceTrajectory:
             if at is None:
                 return trajectory(t)
             chunk, i = at
-            table = self._tables.get((key, chunk))
-            if table is None:
-                x, xd, xdd = trajectory(self._grid_times(chunk))
-                for a in (x, xd, xdd):
-                    a.setflags(write=False)
-                table = self._store(key, chunk, list(zip(x, xd, xdd)))
-            return table[i]
+            return (self._tables.get((key, chunk)) or self._tabulate(key, chunk, trajectory))[i]
 
         return target
 
@@ -132,19 +125,17 @@ class ReferenceTrajectory:
     def _grid_times(self, chunk: int) -> np.ndarray:
         return (np.arange(GRID_CHUNK) + chunk * GRID_CHUNK) * self._dt
 
-    def _store(self, key, chunk: int, table: list) -> list:
-        if len(self._tables) >= 32:
-            self._tables.clear()
-        self._tables[key, chunk] = table
-        return table
-
-    def _tabulate(self, key, spline: "Spline", origin: tuple, chunk: int) -> list[tuple]:
-        """The target's (x, ẋ, ẍ) at each instant k·dt of one chunk of the grid, as _state computes it at
-        one (the views made here: a step then only picks its tuple)."""
-        x, xd, xdd = self._evaluate(key, spline, origin, self._grid_times(chunk))
+    def _tabulate(self, key, chunk: int, evaluate) -> list[tuple]:
+        """One target's (x, ẋ, ẍ) at each instant k·dt of one chunk of the grid, `evaluate(times)` giving them
+        as rows of arrays, kept read-only (a step then only picks its tuple); the tables of a few dozen
+        targets and chunks kept."""
+        x, xd, xdd = evaluate(self._grid_times(chunk))
         for a in (x, xd, xdd):
             a.setflags(write=False)
-        return self._store(key, chunk, list(zip(x, xd, xdd)))
+        if len(self._tables) >= 32:
+            self._tables.clear()
+        table = self._tables[key, chunk] = list(zip(x, xd, xdd))
+        return table
 
     def _evaluate(self, key, spline: "Spline", origin: tuple, times: np.ndarray):
         """(x, ẋ, ẍ) of one target at each instant of `times` (from 0 on), rows of (len(times), dims) arrays,
