@@ -120,6 +120,7 @@ class StepLevels(NamedTuple):
     """The hierarchy of one step and what the step's answer is read with."""
 
     levels: list[Level]
+    physical_levels: int                      # the first levels: the PHYSICAL_LEVELS there are
     n: int                                    # variables: q̈, then the active contacts' force variables
     contacts: list[SoleContact]
     dyn_A: np.ndarray                         # [M, −Σ Jᵀ G B]: its actuated rows give τ
@@ -249,6 +250,7 @@ class InverseDynamics:
         if contacts:
             levels += [Level.of_arrays(contact_A, contact_rhs, contact_rhs, "contacts"),
                        self._force_bounds(contacts, shares, n)]
+        physical_levels = len(levels)
         if self.options.joint_limits:
             levels.append(self._joint_limit_level(state))
         if torque_A.shape[0]:
@@ -256,7 +258,7 @@ class InverseDynamics:
         if any(0.0 < share < 1.0 for share in shares):
             levels.append(self._weight_transfer(contacts, shares, n))
         levels += self._task_levels(state)
-        return StepLevels(levels, n, contacts, dyn_A, positions, physical)
+        return StepLevels(levels, physical_levels, n, contacts, dyn_A, positions, physical)
 
     def _physical_rows(self, contacts: list[SoleContact]) -> PhysicalRows:
         """The compiled rows of the dynamics, the contacts and the torque limits for these soles in contact
@@ -345,12 +347,10 @@ class InverseDynamics:
         self._update_contacts(t)
         step = self.levels(state)
         sol = self.solver.solve(step.levels, step.n)
-        violation, worst = 0.0, ""
-        for level, largest in zip(step.levels, sol.worst):
-            if level.name in PHYSICAL_LEVELS and level.rows and (largest > violation or not worst):
-                violation, worst = largest, level.name
+        # the physical levels' largest violation (the first such level where none is violated)
+        worst = max(range(step.physical_levels), key=sol.worst.__getitem__)
         x = sol.x
         tau, forces, normal, moment = step.physical.outcome(step.dyn_A, self.data.nle, x, step.vertex_positions)
         zmp = moment / normal if normal > 1e-6 else None
         return StepResult(x[:self.model.nv].copy(), tau, {c.surface.frame: f for c, f in zip(step.contacts, forces)},
-                          zmp, sol, violation, worst)
+                          zmp, sol, sol.worst[worst], step.levels[worst].name)

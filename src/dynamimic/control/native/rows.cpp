@@ -45,9 +45,19 @@ namespace {
 // list of arrays to Eigen matrices copied each: 8 of them cost more than the rows they go into). `keep`
 // holds the array, or its float64 copy, while the view is used.
 using View = Eigen::Map<const RowMat, 0, Eigen::Stride<Eigen::Dynamic, Eigen::Dynamic>>;
+using Float64 = py::array_t<double, py::array::forcecast>;
+
+// h itself where it already is a float64 array (pybind11's array_t and Eigen casters call numpy's
+// PyArray_FromAny even then, ~2,000 instructions an array, ~30 arrays a step), else numpy's float64 copy
+// of it (null where h is not array-like).
+Float64 float64(py::handle h) {
+    if (Float64::check_(h)) return py::reinterpret_borrow<Float64>(h);
+    return Float64::ensure(h);
+}
+
 View view(py::handle h, Eigen::Index rows, Eigen::Index cols, const char* what, std::vector<py::object>& keep,
           const char* who) {
-    auto a = py::array_t<double, py::array::forcecast>::ensure(h);
+    auto a = float64(h);
     const bool vector = cols == 1 && a && a.ndim() == 1;
     if (!a || !(vector ? a.shape(0) == rows : a.ndim() == 2 && a.shape(0) == rows && a.shape(1) == cols))
         throw std::invalid_argument(std::string(who) + ": " + what);
@@ -55,6 +65,15 @@ View view(py::handle h, Eigen::Index rows, Eigen::Index cols, const char* what, 
     const Eigen::Index s0 = a.strides(0) / static_cast<Eigen::Index>(sizeof(double));
     const Eigen::Index s1 = vector ? 1 : a.strides(1) / static_cast<Eigen::Index>(sizeof(double));
     return View(a.data(), rows, cols, Eigen::Stride<Eigen::Dynamic, Eigen::Dynamic>(s0, s1));
+}
+
+// A float64 vector of `size` entries (any size where -1), seen in place whatever its stride.
+using VecView = Eigen::Map<const Vec, 0, Eigen::InnerStride<Eigen::Dynamic>>;
+VecView vector_view(py::handle h, Eigen::Index size, const char* what, std::vector<py::object>& keep, const char* who) {
+    auto a = float64(h);
+    if (!a || a.ndim() != 1 || (size >= 0 && a.shape(0) != size)) throw std::invalid_argument(std::string(who) + ": " + what);
+    keep.push_back(a);
+    return VecView(a.data(), a.shape(0), Eigen::InnerStride<Eigen::Dynamic>(a.strides(0) / static_cast<Eigen::Index>(sizeof(double))));
 }
 
 Mat3 skew(const Vec3& e) {
@@ -234,9 +253,11 @@ class JointLimits {
             throw std::invalid_argument("JointLimits: the limits differ in size");
     }
 
-    py::tuple bounds(const Vec& q, const Vec& v) const {
+    py::tuple bounds(py::handle q_in, py::handle v_in) const {
         const Eigen::Index n = lower_.size();
-        if (q.size() != n || v.size() != n) throw std::invalid_argument("JointLimits.bounds: q and v need one entry a joint");
+        std::vector<py::object> keep;
+        const char* what = "q and v need one entry a joint";
+        const VecView q = vector_view(q_in, n, what, keep, "JointLimits.bounds"), v = vector_view(v_in, n, what, keep, "JointLimits.bounds");
         Vec lo(n), hi(n);
         for (Eigen::Index i = 0; i < n; ++i) {
             const double pos_hi = braking(upper_[i] - q[i], v[i], deceleration_, dt_);
@@ -267,11 +288,13 @@ class PosturePD {
         if (v_index.size() != q_index.size()) throw std::invalid_argument("PosturePD: one q and one v index a joint");
     }
 
-    Vec rhs(const Eigen::Ref<const Vec>& q_ref, const Eigen::Ref<const Vec>& v_ref, const Eigen::Ref<const Vec>& a_ref,
-            const Eigen::Ref<const Vec>& q, const Eigen::Ref<const Vec>& v) const {
+    Vec rhs(py::handle q_ref_in, py::handle v_ref_in, py::handle a_ref_in, py::handle q_in, py::handle v_in) const {
         const Eigen::Index n = q_index_.size();
-        if (q_ref.size() != n || v_ref.size() != n || a_ref.size() != n)
-            throw std::invalid_argument("PosturePD.rhs: the targets need one entry a joint");
+        std::vector<py::object> keep;
+        auto target = [&](py::handle h) { return vector_view(h, n, "the targets need one entry a joint", keep, "PosturePD.rhs"); };
+        const VecView q_ref = target(q_ref_in), v_ref = target(v_ref_in), a_ref = target(a_ref_in);
+        const VecView q = vector_view(q_in, -1, "q must be a vector", keep, "PosturePD.rhs"),
+                      v = vector_view(v_in, -1, "v must be a vector", keep, "PosturePD.rhs");
         if ((n && (q_index_.maxCoeff() >= q.size() || v_index_.maxCoeff() >= v.size())))
             throw std::invalid_argument("PosturePD.rhs: an index beyond q or v");
         Vec out(n);
@@ -367,8 +390,10 @@ class OperationalRows {
 // One step of the loop's semi-implicit Euler on the velocities: v₁ = v + a dt, the configuration's
 // step v₁ dt (for pinocchio.integrate) and the largest |v₁| (NaN where v₁ has one), for the divergence
 // check; as numpy evaluates them, in one call where numpy took five operations.
-py::tuple advance(const Eigen::Ref<const Vec>& v, const Eigen::Ref<const Vec>& a, double dt) {
-    if (a.size() != v.size()) throw std::invalid_argument("advance: v and a differ in size");
+py::tuple advance(py::handle v_in, py::handle a_in, double dt) {
+    std::vector<py::object> keep;
+    const VecView v = vector_view(v_in, -1, "v must be a vector", keep, "advance");
+    const VecView a = vector_view(a_in, v.size(), "v and a differ in size", keep, "advance");
     Vec next(v.size()), step(v.size());
     double fastest = 0.0;
     bool nan = false;
@@ -384,9 +409,12 @@ py::tuple advance(const Eigen::Ref<const Vec>& v, const Eigen::Ref<const Vec>& a
 // The most by which values leave [lo, hi] (the largest of lo_i − v_i and v_i − hi_i: negative where every
 // value lies inside) and at which entry: the loop's limit checks of every step (loop.Performability), in
 // one call where numpy took four operations each.
-py::tuple largest_excess(const Eigen::Ref<const Vec>& values, const Eigen::Ref<const Vec>& lo, const Eigen::Ref<const Vec>& hi) {
-    if (lo.size() != values.size() || hi.size() != values.size())
-        throw std::invalid_argument("largest_excess: values, lo and hi differ in size");
+py::tuple largest_excess(py::handle values_in, py::handle lo_in, py::handle hi_in) {
+    std::vector<py::object> keep;
+    const char* what = "values, lo and hi differ in size";
+    const VecView values = vector_view(values_in, -1, "values must be a vector", keep, "largest_excess");
+    const VecView lo = vector_view(lo_in, values.size(), what, keep, "largest_excess"),
+                  hi = vector_view(hi_in, values.size(), what, keep, "largest_excess");
     double largest = -INFINITY;
     Eigen::Index at = 0;
     for (Eigen::Index i = 0; i < values.size(); ++i) {
