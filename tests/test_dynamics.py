@@ -351,6 +351,39 @@ def test_the_update_leaves_the_drift_accelerations_of_a_zero_joint_acceleration(
         np.testing.assert_array_equal(got, expected)
 
 
+
+def test_the_state_reads_pinocchio_s_data_of_the_step_through_its_views(talos):
+    """InverseDynamics keeps views of its Pinocchio data (tasks.DataViews, made once): at every update
+    the state's COM, frame poses and the views of M and b are those that a fresh Data computes for that
+    (q, v), to the bit, and none of the views can be written through."""
+    from dynamimic.control.inverse_dynamics import DynamicsOptions, InverseDynamics
+
+    reference = ReferenceTrajectory(standing_reference(talos, 1.0), talos)
+    idyn = InverseDynamics(talos, default_stack(talos, reference), DynamicsOptions(), 1.0)
+    model, rng, sole = talos.model, np.random.default_rng(5), talos.contacts[0].frame_id
+    previous = None
+    for k in range(3):
+        q = pin.integrate(model, talos.q_reference, 0.3 * rng.standard_normal(talos.nv))
+        v = rng.standard_normal(talos.nv)
+        state = idyn.update(0.01 * k, q, v)
+        data = model.createData()
+        pin.computeAllTerms(model, data, q, v)
+        pin.updateFramePlacements(model, data)
+        pin.centerOfMass(model, data, pin.KinematicLevel.ACCELERATION)
+        c, cd, cdd, J = state.com()
+        np.testing.assert_array_equal(np.array([c, cd, cdd]), np.array([data.com[0], data.vcom[0], data.acom[0]]))
+        np.testing.assert_array_equal(J, data.Jcom)
+        R, p = state.pose(sole)
+        np.testing.assert_array_equal(R, data.oMf[sole].rotation)
+        np.testing.assert_array_equal(p, data.oMf[sole].translation)
+        np.testing.assert_array_equal(idyn.views.M, data.M)
+        np.testing.assert_array_equal(idyn.views.nle, data.nle)
+        assert previous is None or not np.array_equal(previous, data.M)   # (the views did follow a change)
+        previous = data.M.copy()
+    for view in (idyn.views.M, idyn.views.nle, idyn.views.com, R):
+        with pytest.raises(ValueError):
+            view[0] = 0.0
+
 def test_the_compiled_joint_limit_bounds_match_the_rule_written_out():
     """JointLimits.bounds (compiled) against its rule in numpy: per joint the braking bounds toward both
     limits and the velocity bounds, the position's winning where they conflict; to the bit, on joints

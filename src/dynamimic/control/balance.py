@@ -82,7 +82,7 @@ class BalanceTask(ComTask):
         if not frames or self._state is None:
             return c, cd, cdd
         if self._start is None:
-            self._start = self._state.data.com[0][:2].tolist()
+            self._start = self._state.com()[0][:2]
         shift = self._weight_shift(t, windows, frames)
         point = self._support_point(shift, (c, cd, cdd))
         if t < self.reference.start_blend:

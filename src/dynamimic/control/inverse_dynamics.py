@@ -24,7 +24,7 @@ from ._rows import JointLimits, PhysicalRows, braking_bound  # noqa: F401 (braki
 from .contacts import SoleContact
 from .steps import MIN_SWING
 from .stack import Stack
-from .tasks import State
+from .tasks import DataViews, State
 
 GRAVITY = 9.81
 
@@ -133,6 +133,7 @@ class InverseDynamics:
         self.robot = robot
         self.model = robot.model
         self.data = robot.model.createData()
+        self.views = DataViews(self.data)
         self.stack = stack
         self.options = options
         self.t_end = t_end
@@ -175,7 +176,7 @@ class InverseDynamics:
         pin.computeAllTerms(model, data, q, v)
         pin.updateFramePlacements(model, data)
         pin.centerOfMass(model, data, pin.KinematicLevel.ACCELERATION)  # c, ċ, c̈ drift from the kinematics above
-        self.state = State(t, q, v, model, data)
+        self.state = State(t, q, v, model, data, self.views)
         return self.state
 
     def _update_contacts(self, t: float) -> None:
@@ -221,14 +222,13 @@ class InverseDynamics:
             schedule.postpone_landing(window, t + self.options.dt)
 
     def _weight_on_the_others(self, frame: str) -> bool:
-        data = self.data
         others = [f for f in self.active if f != frame]
         if not others:
             return False
-        points = np.vstack([self.surfaces[f].vertices @ data.oMf[self.surfaces[f].frame_id].rotation.T
-                            + data.oMf[self.surfaces[f].frame_id].translation for f in others])[:, :2]
+        poses = [self.state.pose(self.surfaces[f].frame_id) for f in others]
+        points = np.vstack([self.surfaces[f].vertices @ R.T + p for f, (R, p) in zip(others, poses)])[:, :2]
         edges = ConvexHull(points).equations   # n·p + d <= 0 inside
-        c, cd = data.com[0], data.vcom[0]
+        c, cd = self.views.com, self.views.vcom
         capture = c[:2] + cd[:2] * np.sqrt(max(c[2], 0.1) / GRAVITY)
         depth = -(np.stack([c[:2], capture]) @ edges[:, :2].T + edges[:, 2]).max()
         return depth >= READY_MARGIN
@@ -236,12 +236,12 @@ class InverseDynamics:
     # ----- levels -----
     def levels(self, state: State) -> StepLevels:
         """The hierarchy of this step (StepLevels)."""
-        model, data = self.model, self.data
         contacts = list(self.active.values())
         physical = self._physical_rows(contacts)
+        views = self.views
         dyn_A, contact_A, contact_rhs, torque_A, torque_lo, torque_hi, positions = physical.rows(
-            data.M, data.nle, state.v, [c.frame_terms(state) for c in contacts])
-        n, b = physical.variables, data.nle
+            views.M, views.nle, state.v, [c.frame_terms(state) for c in contacts])
+        n, b = physical.variables, views.nle
         # (Level.of_arrays: the arrays are the compiled rows' and the tasks' own, float64 of the right shapes)
         free_flyer = -b[:6]
         levels = [Level.of_arrays(dyn_A[:6], free_flyer, free_flyer, "dynamics")]
@@ -350,7 +350,7 @@ class InverseDynamics:
         # the physical levels' largest violation (the first such level where none is violated)
         worst = max(range(step.physical_levels), key=sol.worst.__getitem__)
         x = sol.x
-        tau, forces, normal, moment = step.physical.outcome(step.dyn_A, self.data.nle, x, step.vertex_positions)
+        tau, forces, normal, moment = step.physical.outcome(step.dyn_A, self.views.nle, x, step.vertex_positions)
         zmp = moment / normal if normal > 1e-6 else None
         return StepResult(x[:self.model.nv].copy(), tau, {c.surface.frame: f for c, f in zip(step.contacts, forces)},
                           zmp, sol, sol.worst[worst], step.levels[worst].name)

@@ -267,7 +267,7 @@ def run_inverse_dynamics(robot: RobotModel, reference: ReferenceTrajectory, stac
             j = frames.index(frame)
             active[k, j] = True
             f_vertices[k, j] = f
-        out["zmp"][k, :2] = res.zmp if res.zmp is not None else idyn.data.com[0][:2]
+        out["zmp"][k, :2] = res.zmp if res.zmp is not None else idyn.views.com[:2]
         performable.check(t, res, idyn)
         v, step, fastest = advance(v, res.a, options.dt)   # v + a dt, v dt, max |v|
         q = pin.integrate(model, q, step)

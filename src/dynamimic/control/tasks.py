@@ -23,37 +23,62 @@ LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 Trajectory = Callable[[float], tuple]
 
 
+class DataViews:
+    """numpy views of one Pinocchio Data's arrays, made once. eigenpy exposes Data's matrices by reference,
+    so the views follow every update in place; reading them through the Data instead (data.M,
+    data.com[0], data.oMf[i].rotation, ...) is a boost.python call each, ~1.5 µs in the loop, and a step
+    made ~15 such reads. The views are read-only: they are Pinocchio's memory."""
+
+    def __init__(self, data: pin.Data):
+        self._data = data
+        self.M, self.nle, self.Jcom = data.M, data.nle, data.Jcom
+        self.com, self.vcom, self.acom = data.com[0], data.vcom[0], data.acom[0]
+        for view in (self.M, self.nle, self.Jcom, self.com, self.vcom, self.acom):
+            view.setflags(write=False)
+        self._frames: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def frame(self, frame_id: int) -> tuple[np.ndarray, np.ndarray]:
+        """(R, p): views of the frame's placement in data.oMf."""
+        views = self._frames.get(frame_id)
+        if views is None:
+            M = self._data.oMf[frame_id]
+            views = self._frames[frame_id] = (M.rotation, M.translation)
+            for view in views:
+                view.setflags(write=False)
+        return views
+
+
 @dataclass
 class State:
-    """The robot state at one step, with the Pinocchio data already filled by `RobotDynamics.update`."""
+    """The robot state at one step, with the Pinocchio data already filled by `RobotDynamics.update`
+    (`views`: DataViews of that data, made here where not given)."""
 
     t: float
     q: np.ndarray
     v: np.ndarray
     model: pin.Model
     data: pin.Data
+    views: DataViews | None = field(default=None, repr=False)
     _com: tuple | None = field(default=None, repr=False)   # see com
-    _poses: dict = field(default_factory=dict, repr=False)        # see pose
     _jacobians: dict = field(default_factory=dict, repr=False)    # see frame_jacobian
     _placements: dict = field(default_factory=dict, repr=False)   # see placement
+
+    def __post_init__(self):
+        if self.views is None:
+            self.views = DataViews(self.data)
 
     def com(self) -> tuple[list[float], list[float], list[float], np.ndarray]:
         """(c, ċ, c̈ of q̈ = 0, J_com): the COM's position, velocity and drift as lists of 3 floats, and its
         3 × nv Jacobian, read from the data once (every COM task of the step needs them)."""
         if self._com is None:
-            data = self.data
-            self._com = (data.com[0].tolist(), data.vcom[0].tolist(), data.acom[0].tolist(), data.Jcom)
+            views = self.views
+            self._com = (views.com.tolist(), views.vcom.tolist(), views.acom.tolist(), views.Jcom)
         return self._com
 
     def pose(self, frame_id: int) -> tuple[np.ndarray, np.ndarray]:
-        """(R, p): the frame's placement at this step, read from the data once a step (the contacts' rows,
-        the balance target, the operational tasks, the contact gates and the loop's checks all read
-        the soles': ~1.5 µs a read of Pinocchio's data in the loop)."""
-        pose = self._poses.get(frame_id)
-        if pose is None:
-            M = self.data.oMf[frame_id]
-            pose = self._poses[frame_id] = (M.rotation, M.translation)
-        return pose
+        """(R, p): the frame's placement (DataViews.frame: the contacts' rows, the balance target, the
+        operational tasks, the contact gates and the loop's checks all read the soles')."""
+        return self.views.frame(frame_id)
 
     def frame_jacobian(self, frame_id: int) -> tuple[np.ndarray, np.ndarray]:
         """(J, J̇ q̇): the frame's Jacobian (6 × nv) and classical acceleration drift, world-aligned, from
