@@ -63,9 +63,9 @@ class DynamicsOptions:
     transition: float = 0.1        # s: a contact's load ramps in after landing and out before lift-off
 
 
-# The levels that make a step physical: they are always feasible together (a free fall satisfies them),
-# so a violation there means the solver failed, not that the tasks asked too much.
-PHYSICAL_LEVELS = ("dynamics", "contacts", "contact forces")
+# The levels that make a step physical, a step's first (StepLevels.physical_levels): the dynamics, and with
+# soles in contact their contact rows and force bounds. They are always feasible together (a free fall
+# satisfies them), so a violation there means the solver failed, not that the tasks asked too much.
 PHYSICAL_TOL = 1e-4   # in the levels' units: N·m, m/s², force units of ~110 N (QP round-off stays below 1e-5)
 READY_MARGIN = 0.01  # m, inside the stance soles (already shrunk by sole_margin) for a lift-off
 TOUCH_HEIGHT = 0.005  # m: a sole lands (its contact is made) only this close to the floor
@@ -78,7 +78,7 @@ class StepResult:
     forces: dict[str, np.ndarray]         # active contact frame -> (np, 3) vertex forces, world
     zmp: np.ndarray | None                # x-y of the vertex forces' ZMP (eq. 11); None where they carry no load
     solution: Solution
-    physical_violation: float = 0.0       # the largest violation of a PHYSICAL_LEVELS row
+    physical_violation: float = 0.0       # the largest violation of a physical level's row (see PHYSICAL_TOL)
     physical_level: str = ""              # and its level
 
 
@@ -120,7 +120,7 @@ class StepLevels(NamedTuple):
     """The hierarchy of one step and what the step's answer is read with."""
 
     levels: list[Level]
-    physical_levels: int                      # the first levels: the PHYSICAL_LEVELS there are
+    physical_levels: int                      # how many of the first levels make the step physical (PHYSICAL_TOL)
     n: int                                    # variables: q̈, then the active contacts' force variables
     contacts: list[SoleContact]
     dyn_A: np.ndarray                         # [M, −Σ Jᵀ G B]: its actuated rows give τ
