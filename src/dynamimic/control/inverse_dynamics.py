@@ -11,6 +11,7 @@ among the forces left free (it spreads the load evenly over the vertices).
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -200,7 +201,7 @@ class InverseDynamics:
         left shorter than MIN_SWING is not taken. A COM still between the feet at lift-off is outside
         the support, from where no ZMP brings it back (05_12 at 1.26 s: 19 cm out, fell at 1.96 s)."""
         window = schedule.window_at(t)
-        if (window is None or not np.isfinite(window.end) or window.end - t > self.options.transition
+        if (window is None or not math.isfinite(window.end) or window.end - t > self.options.transition
                 or (schedule.frame, window.end) in self._committed
                 or any(c.start == window.end for c in schedule.cuts)):   # a slide starts: not a swing
             return

@@ -262,7 +262,7 @@ def run_inverse_dynamics(robot: RobotModel, reference: ReferenceTrajectory, stac
                                   "physical step exists for the stack here")
         failures += not res.solution.ok
         out["q"][k], out["v"][k], out["a"][k], out["tau"][k] = q, v, res.a, res.tau
-        out["com"][k] = idyn.state.com()[0]
+        out["com"][k] = idyn.views.com
         for frame, f in res.forces.items():
             j = frames.index(frame)
             active[k, j] = True
