@@ -177,3 +177,47 @@ def test_swing_target_leaves_at_the_reference_speed_and_lands_at_rest_where_the_
     late, late_speed, late_acceleration = trajectory(land + 0.05)
     assert np.allclose(late, at_land, atol=1e-12)
     assert np.abs(late_speed).max() < 1e-12 and np.abs(late_acceleration).max() < 1e-12
+
+
+def test_the_swing_target_on_the_loop_grid_is_the_target_at_each_instant(talos):
+    """A planned swing's target is read on the loop's grid from tables that one vectorised call makes
+    per chunk of instants (ReferenceTrajectory.tabulated): its values are those of one evaluation at
+    each instant, to the bit, while the foot swings, at its landing, after it (a touch-down that waits)
+    and for a sole that never lands again."""
+    motion = standing_reference(talos, 3.0)
+    motion.q[:, talos.joint_q_index("leg_left_3_joint")] -= 0.3 * motion.t / motion.t[-1]   # the foot moves
+    left, right = talos.contacts
+    lift = 1.0
+    stance = {right.frame_id: ContactSchedule(right.frame, [Window(-np.inf, np.inf)])}
+    instants = [k * 1e-3 for k in (1001, 1002, 1250, 1599, 1600, 1601, 1999, 2000, 2400)]
+    for landing in (1.6, np.inf):
+        windows = [Window(-np.inf, lift)] + ([Window(landing, np.inf)] if np.isfinite(landing) else [])
+        targets = []
+        for gridded in (False, True):
+            reference = ReferenceTrajectory(motion, talos, smoothing_hz=None)
+            if gridded:
+                reference.on_grid(1e-3)
+            trajectory = SwingTrajectory(left.frame_id, ContactSchedule(left.frame, windows), reference, stance)
+            t0 = instants[0]
+            trajectory.update(t0, state_at(talos, reference.configuration(t0), t0))
+            targets.append([tuple(np.copy(a) for a in trajectory(t)) for t in instants])
+        for one_at_a_time, on_grid in zip(*targets):
+            for a, b in zip(one_at_a_time, on_grid):
+                np.testing.assert_array_equal(a, b)
+        assert not np.array_equal(targets[1][1][0], targets[1][2][0])   # the target moves
+    # and the values, written out in floats at one instant of the last swing planned with a landing
+    t = instants[2]
+    reference = ReferenceTrajectory(motion, talos, smoothing_hz=None)
+    trajectory = SwingTrajectory(left.frame_id, ContactSchedule(left.frame, [Window(-np.inf, lift), Window(1.6, np.inf)]),
+                                 reference, stance)
+    trajectory.update(instants[0], state_at(talos, reference.configuration(instants[0]), instants[0]))
+    t0, t1, start, end = trajectory._swing
+    span = t1 - t0
+    u = (t - t0) / span
+    x, xd, xdd = reference.frame_state(left.frame_id, t0 + span * (u + u * u - u ** 3))
+    rate, curve = 1.0 + 2.0 * u - 3.0 * u * u, (2.0 - 6.0 * u) / span
+    s, s_rate, s_curve = u ** 3 * (10 - 15 * u + 6 * u * u), 30 * u * u * (1 - u) ** 2 / span, 60 * u * (1 - u) * (1 - 2 * u) / span ** 2
+    expected = (x + start + s * (end - start), xd * rate + s_rate * (end - start),
+                xdd * rate * rate + xd * curve + s_curve * (end - start))
+    for a, b in zip(trajectory(t), expected):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)

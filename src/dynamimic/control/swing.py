@@ -26,6 +26,8 @@ in one level the least-squares compromise gave up the sole's height for that tur
 
 from __future__ import annotations
 
+from functools import partial
+
 import numpy as np
 import pinocchio as pin
 
@@ -44,6 +46,7 @@ class SwingTrajectory:
                  stance: dict[int, ContactSchedule]):
         self.frame_id, self.schedule, self.reference, self.stance = frame_id, schedule, reference, stance
         self._swing: tuple | None = None   # (start t, planned landing t, o_0, landing offset)
+        self._planned = None               # its target (_swing_target), read on the loop's grid from tables
         self._lift_off = np.nan            # the schedule's lift-off that began the planned swing
         self._last: tuple | None = None    # (t, target): the position and orientation tasks ask for the same t
 
@@ -54,6 +57,9 @@ class SwingTrajectory:
         lift_off = max((w.end for w in self.schedule.windows if w.end < t), default=-np.inf)
         if self._swing is None or lift_off != self._lift_off:
             self._swing, self._lift_off, self._last = self._plan(t, state), lift_off, None
+            # (one instant at a time, a swing's target cost ~50 µs a step: a dozen numpy operations and
+            # an off-grid reference pose; tabulated, a chunk of the grid is one vectorised call)
+            self._planned = self.reference.tabulated(partial(_swing_target, self.reference, self.frame_id, self._swing))
 
     def _plan(self, t: float, state: State) -> tuple:
         data = state.data
@@ -75,24 +81,30 @@ class SwingTrajectory:
 
     def __call__(self, t: float):
         if self._last is None or self._last[0] != t:
-            self._last = (t, self._target(t))
+            self._last = (t, self._planned(t))
         return self._last[1]
 
-    def _target(self, t: float):
-        t0, t1, start, end = self._swing
-        if not (np.isfinite(t1) and t1 > t0):   # the sole never lands again: the reference as it is
-            x, xd, xdd = self.reference.frame_state(self.frame_id, t)
-            return x + start, xd, xdd
+
+def _swing_target(reference: ReferenceTrajectory, frame_id: int, swing: tuple, t):
+    """The target of the planned `swing` (SwingTrajectory._plan) at t, or at each of an array of instants
+    (rows of (len(t), 6) arrays: the same operations on each, so the same numbers)."""
+    times = np.atleast_1d(np.asarray(t, dtype=float))
+    t0, t1, start, end = swing
+    if not (np.isfinite(t1) and t1 > t0):   # the sole never lands again: the reference as it is
+        x, xd, xdd = reference.frame_states(frame_id, times)
+        out = (x + start, xd, xdd)
+    else:
         span = t1 - t0
-        u = min(max((t - t0) / span, 0.0), 1.0)
-        if u < 1.0:
-            warp, rate, curve = u + u * u - u ** 3, 1.0 + 2.0 * u - 3.0 * u * u, (2.0 - 6.0 * u) / span
-        else:   # landed, or a touch-down that waits: the landing pose, at rest
-            warp, rate, curve = 1.0, 0.0, 0.0
-        x, xd, xdd = self.reference.frame_state(self.frame_id, t0 + span * warp)
+        u = np.minimum(np.maximum((times - t0) / span, 0.0), 1.0)
+        moving = u < 1.0   # else landed, or a touch-down that waits: the landing pose, at rest
+        warp = np.where(moving, u + u * u - u ** 3, 1.0)
+        rate = np.where(moving, 1.0 + 2.0 * u - 3.0 * u * u, 0.0)[:, None]
+        curve = np.where(moving, (2.0 - 6.0 * u) / span, 0.0)[:, None]
+        x, xd, xdd = reference.frame_states(frame_id, t0 + span * warp)
         xd, xdd = xd * rate, xdd * rate * rate + xd * curve
-        s, s_rate, s_curve = min_jerk(u, span)   # the offset from start (t0) to end (t1), at rest at both ends
-        return x + start + s * (end - start), xd + s_rate * (end - start), xdd + s_curve * (end - start)
+        s, s_rate, s_curve = (a[:, None] for a in min_jerk(u, span))   # the offset from start to end, at rest at both ends
+        out = (x + start + s * (end - start), xd + s_rate * (end - start), xdd + s_curve * (end - start))
+    return out if np.ndim(t) else tuple(a[0] for a in out)
 
 
 class SwingTask(OperationalTask):
