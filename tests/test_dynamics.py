@@ -643,7 +643,10 @@ def test_trajectories_at_many_instants_are_those_at_each_instant(talos):
     from dynamimic.control.edits import add_operational_edit, faded
     from dynamimic.control.tasks import sinusoid
 
-    times = np.r_[0.0, 0.2, 0.2005, 0.5, 0.777, 1.0, 1.3, 1.6, 2.0, 2.4]
+    times = np.r_[0.0, 0.2, 0.2005, 0.5, 0.777, 1.0, 1.3, 1.6, 2.0, 2.4,
+                  np.random.default_rng(2).uniform(0.0, 2.5, 3000)]   # (and many more: an evaluation that rounded
+    # otherwise at many instants than at one would show at a fraction of them, as x ** 2 does, a square in
+    # numpy and pow(x, 2) in Python, 1 ulp apart at 0.1 % of values)
     trajectories = [keyframes([0.2, 0.5, 1.6], [[0.0, 1.0], [0.3, -0.2], [0.1, 0.4]]), keyframes([0.5], [[2.0]]),
                     sinusoid([0.01, 0.02], 1.7, np.array([0.3, -1.0]), 0.1), constant([0.1, -0.3]),
                     faded(sinusoid([0.01], 2.0), Window(0.3, 1.5), 0.3), faded(constant([0.1]), Window(0.5, 0.5), 0.3)]
