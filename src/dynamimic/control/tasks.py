@@ -50,7 +50,7 @@ class DataViews:
 
 @dataclass
 class State:
-    """The robot state at one step, with the Pinocchio data already filled by `RobotDynamics.update`
+    """The robot state at one step, with the Pinocchio data already filled by `InverseDynamics.update`
     (`views`: DataViews of that data, made here where not given)."""
 
     t: float
