@@ -21,12 +21,15 @@ def eigen_include() -> str:
                        "the build needs cmeel-eigen, a build requirement in pyproject.toml")
 
 
-def extension(name: str, source: str, flags: tuple[str, ...] = ()) -> Pybind11Extension:
-    return Pybind11Extension(name, [source], include_dirs=[eigen_include()], cxx_std=17,
+def extension(name: str, sources: list[str], flags: tuple[str, ...] = ()) -> Pybind11Extension:
+    return Pybind11Extension(name, sources, include_dirs=[eigen_include()], cxx_std=17,
                              define_macros=[("NDEBUG", None)], extra_compile_args=["-O3", "-march=native", "-g0", *flags])
 
 
-# The control step's rows are written as numpy evaluates them, and are the same to the bit only where
-# the compiler does not fuse a * b + c into one multiply-add (gcc does by default where the CPU has one).
-setup(ext_modules=[extension("dynamimic.hqp._cascade", "src/dynamimic/hqp/native/cascade.cpp"),
-                   extension("dynamimic.control._rows", "src/dynamimic/control/native/rows.cpp", ("-ffp-contract=off",))])
+# The control step's rows and balance target are written as numpy and Python evaluate them, and are the
+# same to the bit only where the compiler does not fuse a * b + c into one multiply-add (gcc does by
+# default where the CPU has one).
+CONTROL = "src/dynamimic/control/native/"
+setup(ext_modules=[extension("dynamimic.hqp._cascade", ["src/dynamimic/hqp/native/cascade.cpp"]),
+                   extension("dynamimic.control._rows", [CONTROL + "rows.cpp", CONTROL + "balance.cpp"],
+                             ("-ffp-contract=off",))])

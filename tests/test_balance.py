@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
+import pytest
 from scipy.spatial import ConvexHull
 
 from dynamimic.control import ReferenceTrajectory
 from dynamimic.control.balance import (BALANCE_MARGIN, SHIFT_LEAD, SHIFT_PREVIEW, SWITCH_BLEND, BalanceTask,
-                                        over_the_soles)
+                                        _hull_edges, over_the_soles, projected)
 from dynamimic.control.contacts import flat_on_floor
 from dynamimic.control.reference import standing_reference
 from dynamimic.control.stack import ContactSchedule, Window
@@ -221,3 +222,43 @@ def test_the_swing_target_on_the_loop_grid_is_the_target_at_each_instant(talos):
                 xdd * rate * rate + xd * curve + s_curve * (end - start))
     for a, b in zip(trajectory(t), expected):
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
+
+
+def test_a_point_outside_the_support_is_brought_onto_its_edge_margin_inside():
+    """The compiled projection (native/balance.cpp) on random points around a pentagon: None inside the
+    polygon shrunk by the margin; outside, a point of its boundary, and the nearest one (the foot of the
+    perpendicular) where a single edge is violated and that foot lies on the polygon."""
+    rng = np.random.default_rng(4)
+    corners = np.array([[0.0, 0.0], [0.3, -0.05], [0.35, 0.2], [0.1, 0.3], [-0.05, 0.15]])
+    edges, centre = _hull_edges(ConvexHull(corners), 0.02)
+    normals, offsets = np.array(edges)[:, :2], np.array(edges)[:, 2]
+
+    def excess(point):
+        return float((normals @ point + offsets).max())
+
+    counts = {"inside": 0, "outside": 0, "one edge": 0}
+    for point in rng.uniform(-0.3, 0.6, size=(400, 2)):
+        result = projected(point.tolist(), edges, centre)
+        if excess(point) <= 0.0:
+            assert result is None
+            counts["inside"] += 1
+            continue
+        counts["outside"] += 1
+        assert abs(excess(np.array(result))) <= 1e-9   # on the shrunk polygon's boundary
+        violated = np.flatnonzero(normals @ point + offsets > 0.0)
+        if len(violated) == 1:
+            n, c = normals[violated[0]], offsets[violated[0]]
+            foot = point - (n @ point + c) * n
+            if excess(foot) <= 1e-12:
+                assert np.allclose(result, foot, rtol=0.0, atol=1e-12)
+                counts["one edge"] += 1
+    assert counts["inside"] > 20 and counts["outside"] > 200 and counts["one edge"] > 50, counts
+    # a margin that leaves nothing: the centre
+    edges, centre = _hull_edges(ConvexHull(corners), 0.5)
+    assert projected([1.0, 1.0], edges, centre) == list(centre)
+
+
+def test_a_balance_task_for_a_sole_the_robot_does_not_have_is_refused(talos):
+    reference = ReferenceTrajectory(standing_reference(talos, 1.0), talos)
+    with pytest.raises(ValueError, match="no_such_sole"):
+        BalanceTask("balance", talos, reference, [ContactSchedule("no_such_sole", [Window(0.0, 1.0)])], 100.0)

@@ -32,6 +32,8 @@
 #include <Eigen/Dense>
 #include <cmath>
 
+#include "arrays.h"
+
 namespace py = pybind11;
 using Mat = Eigen::MatrixXd;
 using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
@@ -41,40 +43,12 @@ using Mat3 = Eigen::Matrix3d;
 
 namespace {
 
-// A float64 numpy array of a known shape, seen in place whatever its strides (pybind11's conversion of a
-// list of arrays to Eigen matrices copied each: 8 of them cost more than the rows they go into). `keep`
-// holds the array, or its float64 copy, while the view is used.
-using View = Eigen::Map<const RowMat, 0, Eigen::Stride<Eigen::Dynamic, Eigen::Dynamic>>;
-using Float64 = py::array_t<double, py::array::forcecast>;
-
-// h itself where it already is a float64 array (pybind11's array_t and Eigen casters call numpy's
-// PyArray_FromAny even then, ~2,000 instructions an array, ~30 arrays a step), else numpy's float64 copy
-// of it (null where h is not array-like).
-Float64 float64(py::handle h) {
-    if (Float64::check_(h)) return py::reinterpret_borrow<Float64>(h);
-    return Float64::ensure(h);
-}
-
-View view(py::handle h, Eigen::Index rows, Eigen::Index cols, const char* what, std::vector<py::object>& keep,
-          const char* who) {
-    auto a = float64(h);
-    const bool vector = cols == 1 && a && a.ndim() == 1;
-    if (!a || !(vector ? a.shape(0) == rows : a.ndim() == 2 && a.shape(0) == rows && a.shape(1) == cols))
-        throw std::invalid_argument(std::string(who) + ": " + what);
-    keep.push_back(a);
-    const Eigen::Index s0 = a.strides(0) / static_cast<Eigen::Index>(sizeof(double));
-    const Eigen::Index s1 = vector ? 1 : a.strides(1) / static_cast<Eigen::Index>(sizeof(double));
-    return View(a.data(), rows, cols, Eigen::Stride<Eigen::Dynamic, Eigen::Dynamic>(s0, s1));
-}
-
-// A float64 vector of `size` entries (any size where -1), seen in place whatever its stride.
-using VecView = Eigen::Map<const Vec, 0, Eigen::InnerStride<Eigen::Dynamic>>;
-VecView vector_view(py::handle h, Eigen::Index size, const char* what, std::vector<py::object>& keep, const char* who) {
-    auto a = float64(h);
-    if (!a || a.ndim() != 1 || (size >= 0 && a.shape(0) != size)) throw std::invalid_argument(std::string(who) + ": " + what);
-    keep.push_back(a);
-    return VecView(a.data(), a.shape(0), Eigen::InnerStride<Eigen::Dynamic>(a.strides(0) / static_cast<Eigen::Index>(sizeof(double))));
-}
+using dynamimic::Float64;
+using dynamimic::float64;
+using dynamimic::VecView;
+using dynamimic::vector_view;
+using dynamimic::View;
+using dynamimic::view;
 
 Mat3 skew(const Vec3& e) {
     Mat3 S;
@@ -429,6 +403,10 @@ py::tuple largest_excess(py::handle values_in, py::handle lo_in, py::handle hi_i
 
 }  // namespace
 
+namespace dynamimic {
+void bind_balance(py::module_& m);   // balance.cpp
+}
+
 PYBIND11_MODULE(_rows, m) {
     m.doc() = "The numerical rows of a control step (see control/native/rows.cpp).";
     py::class_<SoleRows>(m, "SoleRows")
@@ -458,4 +436,5 @@ PYBIND11_MODULE(_rows, m) {
         .def(py::init<const Vec&, const Vec&, const Vec&, double, double>(), py::arg("lower"), py::arg("upper"),
              py::arg("velocity"), py::arg("deceleration"), py::arg("dt"))
         .def("bounds", &JointLimits::bounds, py::arg("q"), py::arg("v"));
+    dynamimic::bind_balance(m);
 }
