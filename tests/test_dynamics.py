@@ -370,9 +370,10 @@ def test_the_state_reads_pinocchio_s_data_of_the_step_through_its_views(talos):
         pin.computeAllTerms(model, data, q, v)
         pin.updateFramePlacements(model, data)
         pin.centerOfMass(model, data, pin.KinematicLevel.ACCELERATION)
-        c, cd, cdd, J = state.com()
-        np.testing.assert_array_equal(np.array([c, cd, cdd]), np.array([data.com[0], data.vcom[0], data.acom[0]]))
-        np.testing.assert_array_equal(J, data.Jcom)
+        views = state.views
+        np.testing.assert_array_equal(np.array([views.com, views.vcom, views.acom]),
+                                      np.array([data.com[0], data.vcom[0], data.acom[0]]))
+        np.testing.assert_array_equal(views.Jcom, data.Jcom)
         R, p = state.pose(sole)
         np.testing.assert_array_equal(R, data.oMf[sole].rotation)
         np.testing.assert_array_equal(p, data.oMf[sole].translation)
@@ -604,6 +605,35 @@ def test_the_compiled_task_rows_match_the_laws_written_out(talos, mask):
         expected = 50.0 * (q_ref - q[joints + 1]) + 2 * np.sqrt(50.0) * (v_ref - v[joints]) + (a_ref if feedforward else 0.0)
         np.testing.assert_allclose(rhs, expected, rtol=1e-14, atol=1e-12)
         np.testing.assert_array_equal(J_posture, np.eye(model.nv)[joints])
+
+
+def test_the_compiled_com_rows_match_the_law_written_out(talos):
+    """ComTask's PD (compiled: ComPD) against J_com q̈ = c̈* + λv (ċ* − ċ) + λp (c* − c) − drift written out in
+    Python floats, to the bit, on each axis selection, with targets given as lists or as arrays; a target
+    of the wrong size is refused."""
+    from dynamimic.control.tasks import ComTask, State
+
+    model, data = talos.model, talos.model.createData()
+    rng = np.random.default_rng(6)
+    q = pin.integrate(model, talos.q_reference, 0.3 * rng.standard_normal(model.nv))
+    v = rng.standard_normal(model.nv)
+    pin.computeAllTerms(model, data, q, v)
+    pin.centerOfMass(model, data, pin.KinematicLevel.ACCELERATION)
+    state = State(0.3, q, v, model, data)
+    c, cd, cdd = data.com[0].tolist(), data.vcom[0].tolist(), data.acom[0].tolist()
+    target = [rng.standard_normal(3).tolist() for _ in range(3)]
+    kp = 70.0
+    kd = 2.0 * np.sqrt(kp)
+    for mask in ([1, 1, 1], [1, 1, 0], [0, 0, 1], [1, 0, 1]):
+        axes = np.flatnonzero(mask)
+        expected = [kd * (target[1][a] - cd[a]) + kp * (target[0][a] - c[a]) + (target[2][a] - cdd[a]) for a in axes]
+        for given in (target, [np.array(x) for x in target]):
+            task = ComTask("com", mask, lambda t: given, kp)
+            J, rhs = task.rows(0.3, state)
+            assert rhs.tolist() == expected
+            np.testing.assert_array_equal(J, data.Jcom[axes])
+    with pytest.raises(ValueError, match="3"):
+        ComTask("com", [1, 1, 0], lambda t: ([0.0, 0.0], [0.0, 0.0], [0.0, 0.0]), kp).rows(0.3, state)
 
 
 def test_the_reference_on_the_loop_grid_is_the_reference_evaluated_at_each_instant(talos):

@@ -73,7 +73,7 @@ class BalanceTask(ComTask):
         self._state = state
         if self.target != self._target:   # a target given in its place: the ComTask's way
             return super().rows(t, state)
-        return self._com_rows(state, [x[:2] for x in self._reference_com(t)])
+        return self._com_rows(state, self._reference_com(t))
 
     def _target(self, t: float):
         return tuple(np.array(x) for x in self._reference_com(t))
@@ -101,11 +101,10 @@ class BalanceTask(ComTask):
 
 
 def height_target(reference: ReferenceTrajectory, z_shift: float):
-    """The COM height of the reference, shifted by the start's floor shift (loop.floor_shift), as lists of
-    floats (ComTask.rows then needs no numpy operation: ~1.5 µs each in the loop)."""
+    """The COM height of the reference, shifted by the start's floor shift (loop.floor_shift)."""
     def target(t: float):
-        c, cd, cdd = (x.tolist() for x in reference.com_state(t))
-        return [0.0, 0.0, c[2] + z_shift], cd, cdd
+        c, cd, cdd = reference.com_state(t)
+        return [0.0, 0.0, float(c[2]) + z_shift], cd, cdd
     return target
 
 

@@ -13,7 +13,7 @@ from typing import Callable
 import numpy as np
 import pinocchio as pin
 
-from ._rows import OperationalRows, PosturePD
+from ._rows import ComPD, OperationalRows, PosturePD
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
@@ -59,21 +59,12 @@ class State:
     model: pin.Model
     data: pin.Data
     views: DataViews | None = field(default=None, repr=False)
-    _com: tuple | None = field(default=None, repr=False)   # see com
     _jacobians: dict = field(default_factory=dict, repr=False)    # see frame_jacobian
     _placements: dict = field(default_factory=dict, repr=False)   # see placement
 
     def __post_init__(self):
         if self.views is None:
             self.views = DataViews(self.data)
-
-    def com(self) -> tuple[list[float], list[float], list[float], np.ndarray]:
-        """(c, ċ, c̈ of q̈ = 0, J_com): the COM's position, velocity and drift as lists of 3 floats, and its
-        3 × nv Jacobian, read from the data once (every COM task of the step needs them)."""
-        if self._com is None:
-            views = self.views
-            self._com = (views.com.tolist(), views.vcom.tolist(), views.acom.tolist(), views.Jcom)
-        return self._com
 
     def pose(self, frame_id: int) -> tuple[np.ndarray, np.ndarray]:
         """(R, p): the frame's placement (DataViews.frame: the contacts' rows, the balance target, the
@@ -205,25 +196,26 @@ class ComTask:
         self._axis_list = np.flatnonzero(self.mask).tolist()
         self.target = target
         self.kp, self.kd = kp, derivative_gain(kp)
+        self._pd: tuple[tuple, ComPD] | None = None   # ((kp, kd), the compiled PD): see _rhs
 
     def __repr__(self):
         return f"ComTask({self.name!r}, axes={self.mask.astype(int).tolist()}, kp={self.kp:g})"
 
     def rows(self, t: float, state: State):
-        # (the target's entries picked one by one: a target of float lists, as height_target's, then needs
-        # no numpy operation; one of arrays gives numpy floats, the same numbers)
-        axes = self._axis_list
-        return self._com_rows(state, [[x[a] for a in axes] for x in self.target(t)])
+        return self._com_rows(state, self.target(t))
 
     def _com_rows(self, state: State, target):
-        """The rows from the target (c*, ċ*, c̈*) on the task's axes, as lists of floats: in Python floats,
-        the same operations in the same order as numpy's on the 1-3 axes (at ~1 µs a numpy operation,
-        they took 12 µs; two COM tasks run at every step)."""
-        c_ref, cd_ref, cdd_ref = target
-        c, cd, cdd, J = state.com()
-        kp, kd = self.kp, self.kd
-        rhs = [kd * (cd_ref[i] - cd[a]) + kp * (c_ref[i] - c[a]) + (cdd_ref[i] - cdd[a]) for i, a in enumerate(self._axis_list)]
-        return J[self._axes], np.array(rhs)
+        """The rows from the target (c*, ċ*, c̈*), 3 entries each (the task's axes are picked from them)."""
+        views = state.views
+        return views.Jcom[self._axes], self._rhs().rhs(*target, views.com, views.vcom, views.acom)
+
+    def _rhs(self) -> ComPD:
+        """The PD law compiled (native/rows.cpp: as Python floats evaluated it, ~1 µs an operation in numpy
+        and two COM tasks at every step), for the gains as they are."""
+        key = (self.kp, self.kd)
+        if self._pd is None or self._pd[0] != key:
+            self._pd = (key, ComPD(self.kp, self.kd, self._axis_list))
+        return self._pd[1]
 
 
 # ----- trajectories for targets and edits (x_n(t) = x_o(t) + x_m(t), §IV-B) -----

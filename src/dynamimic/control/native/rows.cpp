@@ -21,7 +21,7 @@
 // contraction into fused multiply-adds (setup.py), so that the bounds are the same to the bit; min and
 // max let a NaN through, as numpy's do, for the level check to find.
 //
-// PosturePD and OperationalRows: the posture and operational tasks' rows. advance: the loop's velocity update.
+// PosturePD, ComPD and OperationalRows: the posture, COM and operational tasks' rows. advance: the loop's velocity update.
 //
 // largest_excess: how far some values leave their bounds at most, for the loop's checks.
 
@@ -30,6 +30,7 @@
 #include <pybind11/stl.h>
 
 #include <Eigen/Dense>
+#include <array>
 #include <cmath>
 
 #include "arrays.h"
@@ -286,6 +287,49 @@ class PosturePD {
     bool feedforward_;
 };
 
+// The COM task's rows' right-hand side (tasks.ComTask): kd (ċ*_a − ċ_a) + kp (c*_a − c_a) + (c̈*_a − c̈_a) on
+// its axes a, from the target's (c*, ċ*, c̈*) (3 entries each: lists or arrays) and the COM's c, ċ and
+// drift c̈ (Pinocchio's, through their views). Evaluated as the Python floats did, operation for operation.
+class ComPD {
+  public:
+    ComPD(double kp, double kd, std::vector<int> axes) : kp_(kp), kd_(kd), axes_(std::move(axes)) {
+        for (int a : axes_)
+            if (a < 0 || a > 2) throw std::invalid_argument("ComPD: an axis is 0, 1 or 2");
+    }
+
+    Vec rhs(py::handle c_ref_in, py::handle cd_ref_in, py::handle cdd_ref_in, py::handle c_in, py::handle cd_in,
+            py::handle cdd_in) const {
+        const std::array<double, 3> c_ref = triple(c_ref_in), cd_ref = triple(cd_ref_in), cdd_ref = triple(cdd_ref_in);
+        std::vector<py::object> keep;
+        auto com = [&](py::handle h) { return vector_view(h, 3, "the COM's terms need 3 entries", keep, "ComPD.rhs"); };
+        const VecView c = com(c_in), cd = com(cd_in), cdd = com(cdd_in);
+        Vec out(static_cast<Eigen::Index>(axes_.size()));
+        for (size_t i = 0; i < axes_.size(); ++i) {
+            const int a = axes_[i];
+            out[static_cast<Eigen::Index>(i)] = kd_ * (cd_ref[a] - cd[a]) + kp_ * (c_ref[a] - c[a]) + (cdd_ref[a] - cdd[a]);
+        }
+        return out;
+    }
+
+  private:
+    // a target's 3 entries: a float64 array's, read in place, or any sequence's
+    static std::array<double, 3> triple(py::handle h) {
+        if (Float64::check_(h)) {
+            const auto a = py::reinterpret_borrow<Float64>(h);
+            if (a.ndim() != 1 || a.shape(0) != 3) throw std::invalid_argument("ComPD.rhs: a target needs 3 entries");
+            return {a.at(0), a.at(1), a.at(2)};
+        }
+        try {
+            return h.cast<std::array<double, 3>>();
+        } catch (const py::cast_error&) {
+            throw std::invalid_argument("ComPD.rhs: a target needs 3 numbers");
+        }
+    }
+
+    double kp_, kd_;
+    std::vector<int> axes_;
+};
+
 // Python's and numpy's floating-point modulo (the result takes the divisor's sign), as npy_divmod.
 double floor_mod(double a, double b) {
     double mod = std::fmod(a, b);
@@ -424,6 +468,10 @@ PYBIND11_MODULE(_rows, m) {
         .def(py::init<double, double, const PosturePD::Index&, const PosturePD::Index&, bool>(), py::arg("kp"),
              py::arg("kd"), py::arg("q_index"), py::arg("v_index"), py::arg("feedforward"))
         .def("rhs", &PosturePD::rhs, py::arg("q_ref"), py::arg("v_ref"), py::arg("a_ref"), py::arg("q"), py::arg("v"));
+    py::class_<ComPD>(m, "ComPD")
+        .def(py::init<double, double, std::vector<int>>(), py::arg("kp"), py::arg("kd"), py::arg("axes"))
+        .def("rhs", &ComPD::rhs, py::arg("c_ref"), py::arg("cd_ref"), py::arg("cdd_ref"), py::arg("c"), py::arg("cd"),
+             py::arg("cdd"));
     py::class_<OperationalRows>(m, "OperationalRows")
         .def(py::init<double, double, const std::vector<bool>&, Eigen::Index>(), py::arg("kp"), py::arg("kd"), py::arg("mask"),
              py::arg("nv"))
