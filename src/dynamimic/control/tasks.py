@@ -210,8 +210,8 @@ class ComTask:
         return views.Jcom[self._axes], self._rhs().rhs(*target, views.com, views.vcom, views.acom)
 
     def _rhs(self) -> ComPD:
-        """The PD law compiled (native/rows.cpp: as Python floats evaluated it, ~1 µs an operation in numpy
-        and two COM tasks at every step), for the gains as they are."""
+        """The PD law compiled (native/rows.cpp, operation for operation as the Python floats it replaced:
+        two COM tasks run at every step), for the gains as they are."""
         key = (self.kp, self.kd)
         if self._pd is None or self._pd[0] != key:
             self._pd = (key, ComPD(self.kp, self.kd, self._axis_list))
