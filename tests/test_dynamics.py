@@ -386,7 +386,7 @@ def test_the_state_reads_pinocchio_s_data_of_the_step_through_its_views(talos):
             view[0] = 0.0
 
 def test_the_compiled_joint_limit_bounds_match_the_rule_written_out():
-    """JointLimits.bounds (compiled) against its rule in numpy: per joint the braking bounds toward both
+    """JointLimits.fill (compiled) against its rule in numpy: per joint the braking bounds toward both
     limits and the velocity bounds, the position's winning where they conflict; to the bit, on joints
     inside, at and past their limits, some too fast for the planned deceleration, and NaN let through."""
     from dynamimic.control.inverse_dynamics import JointLimits, braking_bound
@@ -401,7 +401,11 @@ def test_the_compiled_joint_limit_bounds_match_the_rule_written_out():
     # far past a limit and coming back faster than the velocity limit: the two bounds conflict
     velocity[4:6] = 2.0
     q[4], v[4], q[5], v[5] = lower[4] - 0.5, 3.0, upper[5] + 0.5, -3.0
-    lo, hi = JointLimits(lower, upper, velocity, a, dt).bounds(q, v)
+    limits = JointLimits(lower, upper, velocity, a, dt)
+    limits.fill(q, v)
+    lo, hi = limits.lower.copy(), limits.upper.copy()
+    limits.fill(np.r_[np.zeros(7), q], np.r_[np.zeros(6), v])   # a free-flyer robot's whole q and v
+    np.testing.assert_array_equal(limits.lower, lo)
 
     pos_hi = braking_bound(upper - q, v, a, dt)
     pos_lo = np.minimum(-braking_bound(q - lower, -v, a, dt), pos_hi)
@@ -417,7 +421,8 @@ def test_the_compiled_joint_limit_bounds_match_the_rule_written_out():
     expected = np.maximum((np.sign(d) * (np.sqrt(ramp * ramp + 2.0 * a * np.abs(d)) - ramp) - v) / dt, -a)
     np.testing.assert_array_equal(pos_hi, expected)
     v[7] = np.nan
-    lo, hi = JointLimits(lower, upper, velocity, a, dt).bounds(q, v)
+    limits.fill(q, v)
+    lo, hi = limits.lower, limits.upper
     assert np.isnan(lo[7]) and np.isnan(hi[7]) and np.isfinite(np.delete(lo, 7)).all()
 
 
@@ -478,7 +483,7 @@ def test_torque_limit_rows_are_in_shares_of_each_limit(talos):
     state = idyn.update(0.0, start_configuration(talos, reference, stack), rng.normal(0.0, 0.3, talos.nv))
     idyn._update_contacts(0.0)
     step = idyn.levels(state)
-    n, dyn_A = step.n, step.dyn_A
+    n, dyn_A = step.n, step.physical.dynamics
     level = next(lvl for lvl in step.levels if lvl.name == "torque limits")
     limits = talos.model.effortLimit[6:]
     joints = np.flatnonzero(limits > 0)
@@ -518,8 +523,10 @@ def test_the_compiled_physical_rows_match_the_model_written_out(talos, friction)
     torque_rows = [6, 9, 20, model.nv - 1]
     scale = rng.uniform(0.01, 0.1, len(torque_rows))
     rows = PhysicalRows([c.sole_rows for c in contacts], model.nv, 110.0, torque_rows, scale)
-    dyn_A, contact_A, rhs, torque_A, torque_lo, torque_hi, vertices = rows.rows(
-        data.M, data.nle, v, [c.frame_terms(State(0.0, q, v, model, data)) for c in contacts])
+    rows.fill(data.M, data.nle, v, [c.frame_terms(State(0.0, q, v, model, data)) for c in contacts])
+    dyn_A, contact_A, rhs, torque_A, torque_lo, torque_hi, vertices = (
+        rows.dynamics, rows.contacts, rows.contact_rhs, rows.torque, rows.torque_lo, rows.torque_hi, rows.positions)
+    np.testing.assert_array_equal(rows.free_flyer_rhs, -data.nle[:6])
 
     n = model.nv + sum(c.n_forces for c in contacts)
     assert rows.variables == n and dyn_A.shape == (model.nv, n) and contact_A.shape == (12, model.nv)   # on q̈ alone
@@ -544,9 +551,9 @@ def test_the_compiled_physical_rows_match_the_model_written_out(talos, friction)
     np.testing.assert_allclose(torque_lo, -1.0 - data.nle[torque_rows] * scale, rtol=1e-15, atol=1e-15)
     np.testing.assert_allclose(torque_hi, 1.0 - data.nle[torque_rows] * scale, rtol=1e-15, atol=1e-15)
 
-    # an answer x read back: τ from the actuated rows, the vertex forces B ρ (N), their normal and moment
+    # an answer x read back: τ from the actuated rows, the vertex forces B ρ (N), their ZMP
     x = rng.normal(0.0, 1.0, n)
-    tau, forces, normal, moment = rows.outcome(dyn_A, data.nle, x, vertices)
+    tau, forces, zmp = rows.outcome(data.nle, x)
     np.testing.assert_allclose(tau, dyn_A[6:] @ x + data.nle[6:], rtol=1e-12, atol=1e-9)
     col, total, about = model.nv, 0.0, np.zeros(2)
     for c, f, p in zip(contacts, forces, vertices):
@@ -555,8 +562,7 @@ def test_the_compiled_physical_rows_match_the_model_written_out(talos, friction)
         total += expected[:, 2].sum()
         about += expected[:, 2] @ p[:, :2]
         col += c.n_forces
-    assert normal == pytest.approx(total, rel=1e-12)
-    np.testing.assert_allclose(moment, about, rtol=1e-12)
+    np.testing.assert_allclose(zmp, about / total, rtol=1e-12)
 
 
 @pytest.mark.parametrize("mask", [[1, 1, 1, 1, 1, 1], [1, 0, 1, 0, 1, 1], [0, 1, 0, 0, 0, 0]])

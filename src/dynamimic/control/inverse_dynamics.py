@@ -124,9 +124,16 @@ class StepLevels(NamedTuple):
     physical_levels: int                      # how many of the first levels make the step physical (PHYSICAL_TOL)
     n: int                                    # variables: q̈, then the active contacts' force variables
     contacts: list[SoleContact]
-    dyn_A: np.ndarray                         # [M, −Σ Jᵀ G B]: its actuated rows give τ
-    vertex_positions: list[np.ndarray]        # per contact, its (np, 3) vertices, world
-    physical: PhysicalRows                    # which built the rows above, and reads the answer back
+    physical: PhysicalRows                    # which holds the rows of the dynamics and contacts, and reads the answer back
+
+
+class PhysicalLevels(NamedTuple):
+    """The levels of a set of soles in contact (which of them may carry load, see _force_bounds), made
+    once: their arrays are PhysicalRows' and JointLimits', refilled in place at each step."""
+
+    rows: PhysicalRows
+    levels: list[Level]          # dynamics, and with soles in contact their contact rows and force bounds
+    limits: list[Level]          # the joint limits (where on) and the torque limits (where any joint has one)
 
 
 class InverseDynamics:
@@ -151,7 +158,6 @@ class InverseDynamics:
         self._rest = Level.equality(np.eye(nv), np.zeros(nv), "rest")
         self._joint_rows = np.eye(nv)[6:]
         self._stacks: dict[tuple, tuple] = {}   # see _stacked
-        self._bounds: dict[tuple, Level] = {}    # active contacts -> their force bounds (_force_bounds)
         self._committed: set[tuple[str, float]] = set()   # lift-offs whose load ramp has begun
         self.waiting: dict[str, float] = {}   # soles whose touch-down waits -> when it was due
         self.state: State | None = None       # the last update's
@@ -166,7 +172,7 @@ class InverseDynamics:
         # 1.4 times for the worst joint in shares).
         self._torque_rows = (6 + limited).tolist()   # rows of the dynamics
         self._tau_scale = 1.0 / (tau_max[limited] * options.torque_margin)
-        self._physical: tuple[tuple, PhysicalRows] | None = None   # see _physical_rows
+        self._physical: tuple[tuple, PhysicalLevels] | None = None   # see _physical_levels
 
     # ----- state -----
     def update(self, t: float, q: np.ndarray, v: np.ndarray) -> State:
@@ -238,37 +244,41 @@ class InverseDynamics:
     def levels(self, state: State) -> StepLevels:
         """The hierarchy of this step (StepLevels)."""
         contacts = list(self.active.values())
-        physical = self._physical_rows(contacts)
-        views = self.views
-        dyn_A, contact_A, contact_rhs, torque_A, torque_lo, torque_hi, positions = physical.rows(
-            views.M, views.nle, state.v, [c.frame_terms(state) for c in contacts])
-        n, b = physical.variables, views.nle
-        # (Level.of_arrays: the arrays are the compiled rows' and the tasks' own, float64 of the right shapes)
-        free_flyer = -b[:6]
-        levels = [Level.of_arrays(dyn_A[:6], free_flyer, free_flyer, "dynamics")]
         shares = [self.stack.schedule(c.surface.frame).load_share(state.t, self.options.transition, self.t_end)
                   for c in contacts]
-        if contacts:
-            levels += [Level.of_arrays(contact_A, contact_rhs, contact_rhs, "contacts"),
-                       self._force_bounds(contacts, shares, n)]
-        physical_levels = len(levels)
+        physical = self._physical_levels(contacts, shares)
+        physical.rows.fill(self.views.M, self.views.nle, state.v, [c.frame_terms(state) for c in contacts])
         if self.options.joint_limits:
-            levels.append(self._joint_limit_level(state))
-        if torque_A.shape[0]:
-            levels.append(Level.of_arrays(torque_A, torque_lo, torque_hi, "torque limits"))
+            self._joint_limits.fill(state.q, state.v)
+        levels = physical.levels + physical.limits
         if any(0.0 < share < 1.0 for share in shares):
-            levels.append(self._weight_transfer(contacts, shares, n))
+            levels.append(self._weight_transfer(contacts, shares, physical.rows.variables))
         levels += self._task_levels(state)
-        return StepLevels(levels, physical_levels, n, contacts, dyn_A, positions, physical)
+        return StepLevels(levels, len(physical.levels), physical.rows.variables, contacts, physical.rows)
 
-    def _physical_rows(self, contacts: list[SoleContact]) -> PhysicalRows:
-        """The compiled rows of the dynamics, the contacts and the torque limits for these soles in contact
-        (native/rows.cpp), kept while they stay the same."""
-        key = tuple(contacts)
+    def _physical_levels(self, contacts: list[SoleContact], shares: list[float]) -> PhysicalLevels:
+        """The levels of the dynamics, the contacts, their force bounds and the limits for these soles in
+        contact (the rows compiled: native/rows.cpp), kept while the soles and which of them may carry
+        load stay the same."""
+        key = tuple((c, share > 0.0) for c, share in zip(contacts, shares))
         if self._physical is None or self._physical[0] != key:
             rows = PhysicalRows([c.sole_rows for c in contacts], self.model.nv, self.force_unit, self._torque_rows,
                                 self._tau_scale)
-            self._physical = (key, rows)
+            free_flyer = rows.free_flyer_rhs
+            levels = [Level.of_arrays(rows.dynamics[:6], free_flyer, free_flyer, "dynamics")]
+            if contacts:
+                levels += [Level.of_arrays(rows.contacts, rows.contact_rhs, rows.contact_rhs, "contacts"),
+                           self._force_bounds(contacts, shares, rows.variables)]
+            # q̈ of the actuated joints within JointLimits' bounds; the torque limits a level of their own
+            # below: their rows have other units, and a pose whose torques cannot be held must not buy
+            # torque with joint speed.
+            limits = []
+            if self.options.joint_limits:
+                limits.append(Level.of_arrays(self._joint_rows, self._joint_limits.lower, self._joint_limits.upper,
+                                              "joint limits"))
+            if len(self._torque_rows):
+                limits.append(Level.of_arrays(rows.torque, rows.torque_lo, rows.torque_hi, "torque limits"))
+            self._physical = (key, PhysicalLevels(rows, levels, limits))
         return self._physical[1]
 
     def _weight_transfer(self, contacts: list[SoleContact], shares: list[float], n: int) -> Level:
@@ -287,23 +297,19 @@ class InverseDynamics:
 
     def _force_bounds(self, contacts: list[SoleContact], shares: list[float], n: int) -> Level:
         """The bounds of the force variables: ρ ≥ 0 (f_z ≥ 0 without friction) for a contact that may carry
-        load, zero for one whose load has not ramped in yet (or has ramped out). Constant for a set of
-        contacts and which of them carry load, so kept."""
-        key = tuple((c.surface.frame, share > 0.0) for c, share in zip(contacts, shares))
-        if key not in self._bounds:
-            bounded_cols, lo, hi = [], [], []
-            col = self.model.nv
-            for c, share in zip(contacts, shares):
-                cols = np.flatnonzero(np.isfinite(c.lower)) if share > 0.0 else np.arange(c.n_forces)
-                lo.append(c.lower[cols] if share > 0.0 else np.zeros(c.n_forces))
-                hi.append(np.full(cols.size, np.inf) if share > 0.0 else np.zeros(c.n_forces))
-                bounded_cols.append(col + cols)
-                col += c.n_forces
-            idx = np.concatenate(bounded_cols)
-            bounds = np.zeros((idx.size, n))
-            bounds[np.arange(idx.size), idx] = 1.0
-            self._bounds[key] = Level(bounds, np.concatenate(lo), np.concatenate(hi), "contact forces", feasible=True)
-        return self._bounds[key]
+        load, zero for one whose load has not ramped in yet (or has ramped out)."""
+        bounded_cols, lo, hi = [], [], []
+        col = self.model.nv
+        for c, share in zip(contacts, shares):
+            cols = np.flatnonzero(np.isfinite(c.lower)) if share > 0.0 else np.arange(c.n_forces)
+            lo.append(c.lower[cols] if share > 0.0 else np.zeros(c.n_forces))
+            hi.append(np.full(cols.size, np.inf) if share > 0.0 else np.zeros(c.n_forces))
+            bounded_cols.append(col + cols)
+            col += c.n_forces
+        idx = np.concatenate(bounded_cols)
+        bounds = np.zeros((idx.size, n))
+        bounds[np.arange(idx.size), idx] = 1.0
+        return Level(bounds, np.concatenate(lo), np.concatenate(hi), "contact forces", feasible=True)
 
     def _task_levels(self, state: State) -> list[Level]:
         """The task levels, their rows on q̈ only (the leading variables: hqp.Level), then the rest."""
@@ -335,13 +341,6 @@ class InverseDynamics:
         self._stacks[key] = (jacobians, A, "+".join(t.name for t in tasks))
         return A, self._stacks[key][2]
 
-    def _joint_limit_level(self, state: State) -> Level:
-        """q̈ of the actuated joints within JointLimits' bounds. (The torque limits are a level of their
-        own below it: their rows have other units, and a pose whose torques cannot be held must not buy
-        torque with joint speed.)"""
-        lower, upper = self._joint_limits.bounds(state.q[7:], state.v[6:])
-        return Level.of_arrays(self._joint_rows, lower, upper, "joint limits")
-
     # ----- the step -----
     def step(self, t: float, q: np.ndarray, v: np.ndarray) -> StepResult:
         state = self.update(t, q, v)
@@ -351,7 +350,6 @@ class InverseDynamics:
         # the physical levels' largest violation (the first such level where none is violated)
         worst = max(range(step.physical_levels), key=sol.worst.__getitem__)
         x = sol.x
-        tau, forces, normal, moment = step.physical.outcome(step.dyn_A, self.views.nle, x, step.vertex_positions)
-        zmp = moment / normal if normal > 1e-6 else None
+        tau, forces, zmp = step.physical.outcome(self.views.nle, x)
         return StepResult(x[:self.model.nv].copy(), tau, {c.surface.frame: f for c, f in zip(step.contacts, forces)},
                           zmp, sol, sol.worst[worst], step.levels[worst].name)

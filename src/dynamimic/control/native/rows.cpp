@@ -4,7 +4,9 @@
 //
 // PhysicalRows: the rows that make a step physical, for one set of soles in contact. Given M and b
 // (Pinocchio's), the joint velocities v and per sole its Jacobian J (6 × nv, world-aligned), classical
-// acceleration drift and placement (p, R), `rows` returns
+// acceleration drift and placement (p, R), `fill` writes, into arrays that Python sees in place (its
+// levels are made once for a set of soles, and refilled at each step: new arrays and levels at every
+// step, and the numpy slices around them, cost ~20 µs of a standing step, ~30 of the demo's),
 //   the dynamics' rows [M, −Σ Jᵀ G B · unit] on x = (q̈, ρ) (ρ the soles' force variables in their order,
 //     in units of `unit` N),
 //   the contacts' acceleration rows J q̈ = rhs, per sole (on q̈ alone: the leading variables of x)
@@ -12,12 +14,12 @@
 //   the torque-limit rows: the actuated rows of the dynamics in shares of each limit, τ_j / limit_j =
 //     scale_j (dyn_j x + b_j) within [−1, 1],
 //   and per sole its vertices' positions p + R v_i (world);
-// and `outcome` reads the answer x back: τ, the vertex forces and what the ZMP is made of,
+// and `outcome` reads the answer x back: τ, the vertex forces and their ZMP,
 // with G B = [B_1 … B_np; [r_1]× B_1 … [r_np]× B_np], r_i = R v_i the lever arms of the vertices in world
 // axes and B_i the per-vertex generators (the friction pyramid's, or I₃): SoleRows holds a sole's.
 //
 // braking_bound and JointLimits: the joint-limit level's bounds on q̈ (inverse_dynamics.braking_bound
-// says what they are). Written as numpy evaluates them, operation for operation, and compiled without
+// says what they are; JointLimits.fill writes them in place too). Written as numpy evaluates them, operation for operation, and compiled without
 // contraction into fused multiply-adds (setup.py), so that the bounds are the same to the bit; min and
 // max let a NaN through, as numpy's do, for the level check to find.
 //
@@ -67,11 +69,12 @@ class SoleRows {
             throw std::invalid_argument("SoleRows: vertices must be np × 3 and the generators 3 × k");
     }
     Eigen::Index forces() const { return vertices_.rows() * per_vertex_.cols(); }
+    Eigen::Index vertices() const { return vertices_.rows(); }
 
     // This sole's acceleration rows' rhs, its −Jᵀ G B · unit (the force columns of the dynamics) and its
     // vertices' positions, written into the blocks given.
     void fill(const RowMat& J, const Vec& drift, const Vec3& p, const Mat3& R, const Vec& v, double unit,
-              Eigen::Ref<Vec> rhs, Eigen::Ref<RowMat> dynamics_columns, RowMat& positions) const {
+              Eigen::Ref<Vec> rhs, Eigen::Ref<RowMat> dynamics_columns, RowMat& positions) const {   // positions: np × 3
         Eigen::Matrix<double, 6, 1> r6 = -drift - kd_ * (J * v);
         r6.head<3>() -= kp_ * (p - anchor_p_);
         const Eigen::AngleAxisd error(R * anchor_R_.transpose());   // log3: the rotation vector
@@ -79,7 +82,6 @@ class SoleRows {
         rhs = r6;
         const Eigen::Index np = vertices_.rows(), k = per_vertex_.cols();
         Mat GB(6, np * k);
-        positions.resize(np, 3);
         for (Eigen::Index i = 0; i < np; ++i) {
             const Vec3 r = R * vertices_.row(i).transpose();
             GB.block(0, i * k, 3, k) = per_vertex_;
@@ -115,65 +117,65 @@ class PhysicalRows {
             if (row < 6 || row >= nv) throw std::invalid_argument("PhysicalRows: a torque row must be an actuated row of v");
         n_ = nv;
         for (const SoleRows& sole : soles_) n_ += sole.forces();
+        // (sized once: Python sees them through views, which `fill` refills)
+        const Eigen::Index c = static_cast<Eigen::Index>(soles_.size()), m = tau_scale_.size();
+        dynamics_ = RowMat::Zero(nv_, n_);
+        contacts_ = RowMat::Zero(6 * c, nv_);
+        contact_rhs_ = Vec::Zero(6 * c);
+        free_flyer_rhs_ = Vec::Zero(6);
+        torque_ = RowMat::Zero(m, n_);
+        torque_lo_ = Vec::Zero(m);
+        torque_hi_ = Vec::Zero(m);
+        for (const SoleRows& sole : soles_) positions_.push_back(RowMat::Zero(sole.vertices(), 3));
     }
     Eigen::Index variables() const { return n_; }
 
-    // (M, b, v and per sole (J, drift, p, R) as Pinocchio's Python API gives them, seen in place; each J is
-    // copied row-major, as numpy's J @ v rounded)
-    py::tuple rows(py::handle M_in, py::handle b_in, py::handle v_in, const py::sequence& frames) const {
+    // The rows of the state, written into the arrays that the properties below show. (M, b, v and per sole
+    // (J, drift, p, R) as Pinocchio's Python API gives them, seen in place; each J is copied row-major, as
+    // numpy's J @ v rounded.)
+    void fill(py::handle M_in, py::handle b_in, py::handle v_in, const py::sequence& frames) {
         const size_t c = soles_.size();
-        if (frames.size() != c) throw std::invalid_argument("PhysicalRows.rows: one (J, drift, p, R) a sole");
+        if (frames.size() != c) throw std::invalid_argument("PhysicalRows.fill: one (J, drift, p, R) a sole");
         std::vector<py::object> keep;
         auto in = [&](py::handle h, Eigen::Index rows, Eigen::Index cols, const char* what) {
-            return view(h, rows, cols, what, keep, "PhysicalRows.rows");
+            return view(h, rows, cols, what, keep, "PhysicalRows.fill");
         };
         const View M = in(M_in, nv_, nv_, "M must be nv × nv");
         const Vec b = in(b_in, nv_, 1, "b must have nv entries"), v = in(v_in, nv_, 1, "v must have nv entries");
-        RowMat dynamics(nv_, n_), contacts(6 * c, nv_);
-        Vec rhs(6 * c);
-        dynamics.leftCols(nv_) = M;
-        py::list positions;
+        dynamics_.leftCols(nv_) = M;
+        free_flyer_rhs_ = -b.head(6);
         Eigen::Index col = nv_;
         for (size_t i = 0; i < c; ++i) {
             const py::tuple frame = frames[i];
-            if (frame.size() != 4) throw std::invalid_argument("PhysicalRows.rows: a sole's terms are (J, drift, p, R)");
+            if (frame.size() != 4) throw std::invalid_argument("PhysicalRows.fill: a sole's terms are (J, drift, p, R)");
             const RowMat J = in(frame[0], 6, nv_, "a sole's J must be 6 × nv");
             const Vec drift = in(frame[1], 6, 1, "a sole's drift must have 6 entries");
             const Vec3 p = in(frame[2], 3, 1, "a sole's p must have 3 entries");
             const Mat3 R = in(frame[3], 3, 3, "a sole's R must be 3 × 3");
-            contacts.middleRows(6 * i, 6) = J;
-            RowMat vertices;
+            contacts_.middleRows(6 * i, 6) = J;
             const Eigen::Index k = soles_[i].forces();
-            soles_[i].fill(J, drift, p, R, v, unit_, rhs.segment(6 * i, 6), dynamics.middleCols(col, k), vertices);
-            positions.append(py::cast(std::move(vertices)));
+            soles_[i].fill(J, drift, p, R, v, unit_, contact_rhs_.segment(6 * i, 6), dynamics_.middleCols(col, k), positions_[i]);
             col += k;
         }
-        const Eigen::Index m = static_cast<Eigen::Index>(torque_rows_.size());
-        RowMat torque(m, n_);
-        Vec lo(m), hi(m);
-        for (Eigen::Index j = 0; j < m; ++j) {
+        for (Eigen::Index j = 0; j < static_cast<Eigen::Index>(torque_rows_.size()); ++j) {
             const Eigen::Index row = torque_rows_[j];
-            torque.row(j) = dynamics.row(row) * tau_scale_[j];
+            torque_.row(j) = dynamics_.row(row) * tau_scale_[j];
             const double b_scaled = b[row] * tau_scale_[j];
-            lo[j] = -1.0 - b_scaled;
-            hi[j] = 1.0 - b_scaled;
+            torque_lo_[j] = -1.0 - b_scaled;
+            torque_hi_[j] = 1.0 - b_scaled;
         }
-        return py::make_tuple(std::move(dynamics), std::move(contacts), std::move(rhs), std::move(torque), std::move(lo),
-                              std::move(hi), positions);   // (moved: pybind11 copies an lvalue)
     }
 
     // The step's answer x read back: τ = the actuated rows of the dynamics times x, plus b's; per sole its
-    // vertex forces (world, N); and the vertex forces' total normal force and moment about the origin's
-    // vertical axis, (Σ f_z, Σ f_z p_xy), for the ZMP (eq. 11) where the total is not zero.
-    py::tuple outcome(py::handle dynamics_in, py::handle b_in, py::handle x_in, const py::sequence& positions) const {
-        if (positions.size() != soles_.size()) throw std::invalid_argument("PhysicalRows.outcome: one positions a sole");
+    // vertex forces (world, N); and the ZMP of the vertex forces (eq. 11: their moment about the origin's
+    // vertical axis over their total normal force), None where that total is below 1e-6 N.
+    py::tuple outcome(py::handle b_in, py::handle x_in) const {
         std::vector<py::object> keep;
-        auto in = [&](py::handle h, Eigen::Index rows, Eigen::Index cols, const char* what) {
-            return view(h, rows, cols, what, keep, "PhysicalRows.outcome");
+        auto in = [&](py::handle h, Eigen::Index rows, const char* what) {
+            return view(h, rows, 1, what, keep, "PhysicalRows.outcome");
         };
-        const View dynamics = in(dynamics_in, nv_, n_, "the dynamics must be nv × n");
-        const Vec b = in(b_in, nv_, 1, "b must have nv entries"), x = in(x_in, n_, 1, "x must have n entries");
-        Vec tau = dynamics.bottomRows(nv_ - 6) * x + b.tail(nv_ - 6);
+        const Vec b = in(b_in, nv_, "b must have nv entries"), x = in(x_in, n_, "x must have n entries");
+        Vec tau = dynamics_.bottomRows(nv_ - 6) * x + b.tail(nv_ - 6);
         py::list forces;
         double normal = 0.0;
         Eigen::Vector2d moment = Eigen::Vector2d::Zero();
@@ -181,14 +183,26 @@ class PhysicalRows {
         for (size_t i = 0; i < soles_.size(); ++i) {
             const Eigen::Index k = soles_[i].forces();
             RowMat f = soles_[i].vertex_forces(x.segment(col, k) * unit_);
-            const View p = in(positions[i], f.rows(), 3, "a sole's positions must be np × 3");
             normal += f.col(2).sum();
-            moment += p.leftCols(2).transpose() * f.col(2);
+            moment += positions_[i].leftCols(2).transpose() * f.col(2);
             forces.append(py::cast(std::move(f)));
             col += k;
         }
-        return py::make_tuple(std::move(tau), forces, normal, Vec(moment));
+        py::object zmp = normal > 1e-6 ? py::cast(Vec(moment / normal)) : py::none();
+        return py::make_tuple(std::move(tau), forces, zmp);
     }
+
+    // The rows as `fill` last wrote them, seen in place (read-only views, which follow each refill):
+    // [M, −Σ Jᵀ G B · unit] on x = (q̈, ρ); its free-flyer rows' rhs −b₀…₅; the contacts' J and rhs (on q̈
+    // alone); the torque rows and bounds; per sole its vertices' positions (np × 3, world).
+    const RowMat& dynamics() const { return dynamics_; }
+    const Vec& free_flyer_rhs() const { return free_flyer_rhs_; }
+    const RowMat& contacts() const { return contacts_; }
+    const Vec& contact_rhs() const { return contact_rhs_; }
+    const RowMat& torque() const { return torque_; }
+    const Vec& torque_lo() const { return torque_lo_; }
+    const Vec& torque_hi() const { return torque_hi_; }
+    const std::vector<RowMat>& positions() const { return positions_; }
 
   private:
     std::vector<SoleRows> soles_;
@@ -196,6 +210,9 @@ class PhysicalRows {
     double unit_;
     std::vector<Eigen::Index> torque_rows_;
     Vec tau_scale_;
+    RowMat dynamics_, contacts_, torque_;
+    Vec contact_rhs_, free_flyer_rhs_, torque_lo_, torque_hi_;
+    std::vector<RowMat> positions_;
 };
 
 // NaN-propagating min and max (numpy's minimum and maximum).
@@ -223,33 +240,42 @@ Vec braking_bound(const Vec& distance, const Vec& v, double deceleration, double
 class JointLimits {
   public:
     JointLimits(const Vec& lower, const Vec& upper, const Vec& velocity, double deceleration, double dt)
-        : lower_(lower), upper_(upper), velocity_(velocity), deceleration_(deceleration), dt_(dt) {
+        : lower_(lower), upper_(upper), velocity_(velocity), deceleration_(deceleration), dt_(dt),
+          lo_(Vec::Zero(lower.size())), hi_(Vec::Zero(lower.size())) {
         if (upper.size() != lower.size() || velocity.size() != lower.size())
             throw std::invalid_argument("JointLimits: the limits differ in size");
     }
 
-    py::tuple bounds(py::handle q_in, py::handle v_in) const {
+    // The bounds at (q, v), the joints' entries (or a free-flyer robot's whole q and v, whose joints'
+    // entries come after the free flyer's 7 and 6), written into the arrays that `lower` and `upper` show.
+    void fill(py::handle q_in, py::handle v_in) {
         const Eigen::Index n = lower_.size();
         std::vector<py::object> keep;
-        const char* what = "q and v need one entry a joint";
-        const VecView q = vector_view(q_in, n, what, keep, "JointLimits.bounds"), v = vector_view(v_in, n, what, keep, "JointLimits.bounds");
-        Vec lo(n), hi(n);
+        const char* who = "JointLimits.fill";
+        const VecView q_all = vector_view(q_in, -1, "q must be a vector", keep, who),
+                      v_all = vector_view(v_in, -1, "v must be a vector", keep, who);
+        const bool whole = q_all.size() == n + 7 && v_all.size() == n + 6;
+        if (!whole && (q_all.size() != n || v_all.size() != n))
+            throw std::invalid_argument("JointLimits.fill: q and v need one entry a joint (or the free flyer's first)");
+        const auto q = q_all.tail(n), v = v_all.tail(n);
         for (Eigen::Index i = 0; i < n; ++i) {
             const double pos_hi = braking(upper_[i] - q[i], v[i], deceleration_, dt_);
             const double pos_lo = nan_min(-braking(q[i] - lower_[i], -v[i], deceleration_, dt_), pos_hi);
-            lo[i] = nan_max(pos_lo, (-velocity_[i] - v[i]) / dt_);
-            hi[i] = nan_min(pos_hi, (velocity_[i] - v[i]) / dt_);
-            if (lo[i] > hi[i]) {
-                lo[i] = pos_lo;
-                hi[i] = pos_hi;
+            lo_[i] = nan_max(pos_lo, (-velocity_[i] - v[i]) / dt_);
+            hi_[i] = nan_min(pos_hi, (velocity_[i] - v[i]) / dt_);
+            if (lo_[i] > hi_[i]) {
+                lo_[i] = pos_lo;
+                hi_[i] = pos_hi;
             }
         }
-        return py::make_tuple(std::move(lo), std::move(hi));
     }
+    const Vec& lower() const { return lo_; }   // the bounds as `fill` last wrote them (views follow)
+    const Vec& upper() const { return hi_; }
 
   private:
     Vec lower_, upper_, velocity_;
     double deceleration_, dt_;
+    Vec lo_, hi_;
 };
 
 // The posture task's rows' right-hand side (tasks.PostureTask): kp (q* − q_j) + kd (q̇* − v_j) [+ q̈*] over
@@ -461,8 +487,21 @@ PYBIND11_MODULE(_rows, m) {
         .def(py::init<std::vector<SoleRows>, int, double, std::vector<Eigen::Index>, const Vec&>(), py::arg("soles"),
              py::arg("nv"), py::arg("unit"), py::arg("torque_rows"), py::arg("torque_scale"))
         .def_property_readonly("variables", &PhysicalRows::variables)
-        .def("rows", &PhysicalRows::rows, py::arg("M"), py::arg("b"), py::arg("v"), py::arg("frames"))
-        .def("outcome", &PhysicalRows::outcome, py::arg("dynamics"), py::arg("b"), py::arg("x"), py::arg("positions"));
+        .def("fill", &PhysicalRows::fill, py::arg("M"), py::arg("b"), py::arg("v"), py::arg("frames"))
+        .def("outcome", &PhysicalRows::outcome, py::arg("b"), py::arg("x"))
+        .def_property_readonly("dynamics", &PhysicalRows::dynamics, py::return_value_policy::reference_internal)
+        .def_property_readonly("free_flyer_rhs", &PhysicalRows::free_flyer_rhs, py::return_value_policy::reference_internal)
+        .def_property_readonly("contacts", &PhysicalRows::contacts, py::return_value_policy::reference_internal)
+        .def_property_readonly("contact_rhs", &PhysicalRows::contact_rhs, py::return_value_policy::reference_internal)
+        .def_property_readonly("torque", &PhysicalRows::torque, py::return_value_policy::reference_internal)
+        .def_property_readonly("torque_lo", &PhysicalRows::torque_lo, py::return_value_policy::reference_internal)
+        .def_property_readonly("torque_hi", &PhysicalRows::torque_hi, py::return_value_policy::reference_internal)
+        .def_property_readonly("positions", [](py::object self) {
+            py::list out;
+            for (const RowMat& p : self.cast<const PhysicalRows&>().positions())
+                out.append(py::cast(p, py::return_value_policy::reference_internal, self));
+            return out;
+        });
     m.def("braking_bound", &braking_bound, py::arg("distance"), py::arg("v"), py::arg("deceleration"), py::arg("dt"));
     py::class_<PosturePD>(m, "PosturePD")
         .def(py::init<double, double, const PosturePD::Index&, const PosturePD::Index&, bool>(), py::arg("kp"),
@@ -483,6 +522,8 @@ PYBIND11_MODULE(_rows, m) {
     py::class_<JointLimits>(m, "JointLimits")
         .def(py::init<const Vec&, const Vec&, const Vec&, double, double>(), py::arg("lower"), py::arg("upper"),
              py::arg("velocity"), py::arg("deceleration"), py::arg("dt"))
-        .def("bounds", &JointLimits::bounds, py::arg("q"), py::arg("v"));
+        .def("fill", &JointLimits::fill, py::arg("q"), py::arg("v"))
+        .def_property_readonly("lower", &JointLimits::lower, py::return_value_policy::reference_internal)
+        .def_property_readonly("upper", &JointLimits::upper, py::return_value_policy::reference_internal);
     dynamimic::bind_balance(m);
 }
