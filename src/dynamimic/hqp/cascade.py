@@ -74,19 +74,17 @@ _PIQP_SETTINGS = {"eps_abs": 1e-8, "eps_rel": 0.0, "eps_primal_inf": 1e-12, "eps
 def solve(levels: list[Level], n: int | None = None) -> Solution:
     """The cascade (module docstring)."""
     n = number_of_variables(levels, n)
-    out = _checked(levels, n, _cascade.solve, *_arguments(levels), n, True, _interior_point, *_settings())
-    return _solution(out)
+    return _solution(_checked(levels, n, _cascade.solve, levels, n, True, _interior_point, *_settings()))
 
 
-def solve_screened(levels: list[Level], n: int, previous: list[np.ndarray | None], max_rounds: int,
-                   warm: _cascade.WarmStarts) -> tuple[Solution, list[np.ndarray | None]]:
-    """The cascade with inequality rows screened out (WorkingSetSolver, screening.py): `previous` gives
-    per level the rows active at the last solve, or None; `warm`, the rows active at its QPs, which start
-    daqp (native/cascade.cpp, WarmStarts). Returns the full hierarchy's answer and, per screened level (one
-    with an inequality row), the rows active at it (empty after a failure)."""
-    out = _checked(levels, n, _cascade.screened_solve, *_arguments(levels), previous, n, max_rounds,
-                   _interior_point, *_settings(), warm)
-    return _solution(out), out["active"]
+def solve_screened(levels: list[Level], n: int, max_rounds: int, memory: _cascade.Screening,
+                   warm_start: bool = True) -> Solution:
+    """The cascade with inequality rows screened out (WorkingSetSolver, screening.py): `memory` holds per
+    level (its name and number of rows) the rows active at the last solve, the ones solved with first,
+    and the rows active at its QPs, which start daqp (native/cascade.cpp, Screening; forgotten first
+    without `warm_start`). Returns the full hierarchy's answer."""
+    return _solution(_checked(levels, n, _cascade.screened_solve, levels, n, max_rounds, _interior_point,
+                              *_settings(), memory, warm_start))
 
 
 def _checked(levels: list[Level], n: int, compiled, *arguments) -> dict:
@@ -96,11 +94,6 @@ def _checked(levels: list[Level], n: int, compiled, *arguments) -> dict:
     except _cascade.LevelError:
         check_levels(levels, n)
         raise
-
-
-def _arguments(levels: list[Level]) -> tuple[list, ...]:
-    return ([lvl.A for lvl in levels], [lvl.lb for lvl in levels], [lvl.ub for lvl in levels],
-            [lvl.damping for lvl in levels], [lvl.feasible for lvl in levels])
 
 
 def _settings() -> tuple:

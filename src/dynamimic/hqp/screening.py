@@ -4,15 +4,13 @@ In a control loop most inequality rows (unilaterality, friction, torque and join
 their bounds. `WorkingSetSolver` solves the hierarchy with only the inequality rows that were active at
 the previous solve, then checks every dropped row at the solution and re-solves with the violated ones
 added, until none is violated. Each level's QPs start daqp from the rows active at the same QPs' answers
-of the previous solve (native/cascade.cpp, WarmStarts): it then finds in a few iterations the working set
+of the previous solve (native/cascade.cpp, Screening): it then finds in a few iterations the working set
 it built in tens. The answer is the full hierarchy's: if x is lexicographically optimal
 for a hierarchy with fewer rows and satisfies the dropped ones, it is optimal for the full one (each
 level's optimal set over the larger feasible set contains x, and the dropped rows add no slack at x).
 """
 
 from __future__ import annotations
-
-import numpy as np
 
 from . import _cascade
 from .cascade import solve_screened
@@ -21,24 +19,16 @@ from .levels import Level, Solution
 
 class WorkingSetSolver:
     """Keeps, per level name and size, the inequality rows to include in the next solve (those active at
-    the last one, within 1e-7 relative of a bound); the rounds run in the compiled cascade
-    (native/cascade.cpp, screened_solve): a left-out row violated by more than 1e-9 (1 + |A x|) is added
-    back, every row after `max_rounds` rounds, and a screened solve that fails is redone on every row
-    with the PIQP fallback."""
+    the last one, within 1e-7 relative of a bound), in the compiled cascade's memory, where the rounds
+    run too (native/cascade.cpp, Screening and screened_solve): a left-out row violated by more than
+    1e-9 (1 + |A x|) is added back, every row after `max_rounds` rounds, and a screened solve that fails
+    is redone on every row with the PIQP fallback."""
 
     def __init__(self, max_rounds: int = 8, warm_start: bool = True):
         self.max_rounds = max_rounds
         self.warm_start = warm_start
-        self._keep: dict[tuple[str, int], np.ndarray] = {}
-        self._warm = _cascade.WarmStarts()   # the rows active at the last solve's QPs, which start daqp
+        self._memory = _cascade.Screening()
 
     def solve(self, levels: list[Level], n: int) -> Solution:
         # (only levels with inequality rows are screened, their equality rows always in)
-        keys = [(lvl.name, lvl.A.shape[0]) for lvl in levels]
-        previous = [self._keep.get(key) for key in keys]
-        warm = self._warm if self.warm_start else _cascade.WarmStarts()
-        sol, active = solve_screened(levels, n, previous, self.max_rounds, warm)
-        for key, rows in zip(keys, active):
-            if rows is not None:
-                self._keep[key] = rows
-        return sol
+        return solve_screened(levels, n, self.max_rounds, self._memory, self.warm_start)

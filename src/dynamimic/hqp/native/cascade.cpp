@@ -211,6 +211,13 @@ class WarmStarts {
     std::map<std::pair<int, int>, WarmEntry> entries_;
 };
 
+// A WorkingSetSolver's memory (screening.py): per level, known by its name and rows, the rows active at
+// the last answer (the next solve's screened rows), and the warm starts of its QPs.
+struct Screening {
+    std::map<std::pair<std::string, int>, std::vector<char>> active;
+    WarmStarts warm;
+};
+
 struct Warm {
     const std::vector<long>& tags;   // per row of the QP (the simple bounds first)
     WarmEntry& entry;
@@ -1237,24 +1244,40 @@ std::vector<Array> converted(const std::vector<py::array>& arrays) {
     return out;
 }
 
-// The levels as Python hands them (cascade.py's _arguments), checked once.
+// The levels as Python hands them (hqp.Level objects: their A, lb, ub, damping, feasible and name read
+// here, where five lists built in Python cost the control loop ~5 µs a step), checked once.
 struct Hierarchy {
-    const std::vector<Array>& As;
-    const std::vector<Array>& lbs;
-    const std::vector<Array>& ubs;
-    const std::vector<double>& dampings;
-    const std::vector<bool>& feasibles;
+    std::vector<Array> As, lbs, ubs;
+    std::vector<double> dampings;
+    std::vector<bool> feasibles;
+    std::vector<std::string> names;
     int n;
+
+    Hierarchy(const py::sequence& levels, int n_) : n(n_) {
+        // (the attribute names made once, and kept to the end: a static py::str would be released after
+        // the interpreter has gone)
+        static const py::handle A = py::str("A").release(), lb = py::str("lb").release(), ub = py::str("ub").release(),
+                                damping = py::str("damping").release(), feasible = py::str("feasible").release(),
+                                name = py::str("name").release();
+        const size_t count = py::len(levels);
+        for (auto* v : {&As, &lbs, &ubs}) v->reserve(count);
+        for (size_t k = 0; k < count; ++k) {
+            const py::handle level = levels[k];
+            As.push_back(converted<Array>(level.attr(A)));
+            lbs.push_back(converted<Array>(level.attr(lb)));
+            ubs.push_back(converted<Array>(level.attr(ub)));
+            dampings.push_back(level.attr(damping).cast<double>());
+            feasibles.push_back(level.attr(feasible).cast<bool>());
+            names.push_back(level.attr(name).cast<std::string>());
+        }
+    }
 
     size_t size() const { return As.size(); }
     int rows(size_t k) const { return static_cast<int>(lbs[k].size()); }
     int columns(size_t k) const { return rows(k) ? static_cast<int>(As[k].shape(1)) : n; }   // <= n
 
     void check() const {
-        const size_t count = size();
-        if (lbs.size() != count || ubs.size() != count || dampings.size() != count || feasibles.size() != count)
-            throw std::invalid_argument("one entry per level is needed in every list");
-        for (size_t k = 0; k < count; ++k) {
+        for (size_t k = 0; k < size(); ++k) {
             const int m = rows(k);
             if (As[k].ndim() != 2 || As[k].shape(0) != m || (m > 0 && As[k].shape(1) > n) || ubs[k].size() != m ||
                 level_problem(As[k].data(), As[k].size(), lbs[k].data(), ubs[k].data(), m).first)
@@ -1316,12 +1339,9 @@ struct Hierarchy {
     }
 };
 
-py::dict solve_py(const std::vector<py::array>& As_given, const std::vector<py::array>& lbs_given,
-                  const std::vector<py::array>& ubs_given, const std::vector<double>& dampings,
-                  const std::vector<bool>& feasibles, int n, bool fallback, py::object interior_point,
-                  int ldp_min_rows, std::vector<int> failing_levels, int daqp_fault) {
-    const std::vector<Array> As = converted(As_given), lbs = converted(lbs_given), ubs = converted(ubs_given);
-    Hierarchy h{As, lbs, ubs, dampings, feasibles, n};
+py::dict solve_py(const py::sequence& levels, int n, bool fallback, py::object interior_point, int ldp_min_rows,
+                  std::vector<int> failing_levels, int daqp_fault) {
+    const Hierarchy h(levels, n);
     h.check();
     Options opt{fallback, std::move(interior_point), ldp_min_rows, std::move(failing_levels),
                 static_cast<DaqpFault>(daqp_fault)};
@@ -1329,36 +1349,28 @@ py::dict solve_py(const std::vector<py::array>& As_given, const std::vector<py::
 }
 
 // WorkingSetSolver's screening (screening.py says why the answer is the full hierarchy's): the levels
-// with an inequality row are screened, solved first with their equality rows and the rows `previous`
-// gives (those active at the last solve; None: none); the left-out rows that the answer violates are
-// added back, again until none is (every row after max_rounds); where that fails, the full hierarchy
-// with the PIQP fallback. Also returns `rounds` and, per screened level, the rows active at the answer
-// (the next solve's `previous`; none after a failure).
-py::dict screened_solve_py(const std::vector<py::array>& As_given, const std::vector<py::array>& lbs_given,
-                           const std::vector<py::array>& ubs_given, const std::vector<double>& dampings,
-                           const std::vector<bool>& feasibles, const std::vector<std::optional<py::array>>& previous_given,
-                           int n, int max_rounds, py::object interior_point, int ldp_min_rows,
-                           std::vector<int> failing_levels, int daqp_fault, WarmStarts& warm) {
-    const std::vector<Array> As = converted(As_given), lbs = converted(lbs_given), ubs = converted(ubs_given);
-    Hierarchy h{As, lbs, ubs, dampings, feasibles, n};
+// with an inequality row are screened, solved first with their equality rows and the rows that `memory`
+// holds for them (those active at the last solve of a level of that name and size; none at first); the
+// left-out rows that the answer violates are added back, again until none is (every row after
+// max_rounds); where that fails, the full hierarchy with the PIQP fallback. `memory` then gets, per
+// screened level, the rows active at the answer (not after a failure); its warm starts start daqp (and
+// are forgotten first without `warm_start`). info["screening_rounds"] says how many rounds it took.
+py::dict screened_solve_py(const py::sequence& levels, int n, int max_rounds, py::object interior_point,
+                           int ldp_min_rows, std::vector<int> failing_levels, int daqp_fault, Screening& memory,
+                           bool warm_start) {
+    const Hierarchy h(levels, n);
     h.check();
-    std::vector<std::optional<BoolArray>> previous;
-    previous.reserve(previous_given.size());
-    for (const auto& mask : previous_given)
-        previous.push_back(mask ? std::optional<BoolArray>(converted<BoolArray>(*mask)) : std::nullopt);
-    if (previous.size() != h.size()) throw std::invalid_argument("one row mask (or None) per level is needed");
+    if (!warm_start) memory.warm = WarmStarts{};
     std::vector<std::vector<char>> keeps(h.size());   // per screened level, the rows solved with
     for (size_t k = 0; k < h.size(); ++k) {
-        const double *lb = lbs[k].data(), *ub = ubs[k].data();
+        const double *lb = h.lbs[k].data(), *ub = h.ubs[k].data();
         const int m = h.rows(k);
         if (std::equal(lb, lb + m, ub)) continue;   // equality rows only: not screened
-        if (previous[k] && previous[k]->size() != m)
-            throw std::invalid_argument("level " + std::to_string(k) + ": the row mask does not match");
-        const bool* before = previous[k] ? previous[k]->data() : nullptr;
+        const auto before = memory.active.find({h.names[k], m});
         keeps[k].resize(m);
-        for (int i = 0; i < m; ++i) keeps[k][i] = lb[i] == ub[i] || (before && before[i]);
+        for (int i = 0; i < m; ++i) keeps[k][i] = lb[i] == ub[i] || (before != memory.active.end() && before->second[i]);
     }
-    Options opt{false, interior_point, ldp_min_rows, failing_levels, static_cast<DaqpFault>(daqp_fault), &warm};
+    Options opt{false, interior_point, ldp_min_rows, failing_levels, static_cast<DaqpFault>(daqp_fault), &memory.warm};
     Result result;
     int rounds = 0;
     std::vector<Vec> values(h.size());
@@ -1376,14 +1388,13 @@ py::dict screened_solve_py(const std::vector<py::array>& As_given, const std::ve
             result = solve(h.levels(std::vector<const bool*>(h.size(), nullptr)), n, opt);
             py::dict out = h.outputs(result);
             out["info"]["screening_rounds"] = rounds;
-            out["active"] = py::list();
             return out;
         }
         bool added = false;
         for (size_t k = 0; k < h.size(); ++k) {
             if (keeps[k].empty()) continue;
             values[k] = h.values(k, result.x);
-            const double *lb = lbs[k].data(), *ub = ubs[k].data();
+            const double *lb = h.lbs[k].data(), *ub = h.ubs[k].data();
             for (int i = 0; i < h.rows(k); ++i) {
                 const double Ax = values[k][i], tol = FEASIBILITY_TOL * (1.0 + std::abs(Ax));
                 if (!keeps[k][i] && (Ax < lb[i] - tol || Ax > ub[i] + tol)) {
@@ -1396,24 +1407,18 @@ py::dict screened_solve_py(const std::vector<py::array>& As_given, const std::ve
         if (rounds >= max_rounds)   // give up screening: every row
             for (auto& keep : keeps) std::fill(keep.begin(), keep.end(), 1);
     }
-    py::list active;
     for (size_t k = 0; k < h.size(); ++k) {
-        if (keeps[k].empty()) {
-            active.append(py::none());
-            continue;
-        }
-        py::array_t<bool> rows(h.rows(k));
-        bool* r = rows.mutable_data();
-        const double *lb = lbs[k].data(), *ub = ubs[k].data();
+        if (keeps[k].empty()) continue;
+        std::vector<char>& active = memory.active[{h.names[k], h.rows(k)}];
+        active.resize(h.rows(k));
+        const double *lb = h.lbs[k].data(), *ub = h.ubs[k].data();
         for (int i = 0; i < h.rows(k); ++i) {
             const double Ax = values[k][i], tol = ACTIVE_TOL * (1.0 + std::abs(Ax));
-            r[i] = Ax <= lb[i] + tol || Ax >= ub[i] - tol;
+            active[i] = Ax <= lb[i] + tol || Ax >= ub[i] - tol;
         }
-        active.append(rows);
     }
     py::dict out = h.outputs(result, values);
     out["info"]["screening_rounds"] = rounds;
-    out["active"] = active;
     return out;
 }
 
@@ -1447,14 +1452,13 @@ void bind_daqp() {
 PYBIND11_MODULE(_cascade, m) {
     m.doc() = "The fast HQP cascade (see dynamimic.hqp.cascade).";
     bind_daqp();
-    m.def("solve", &solve_py, py::arg("As"), py::arg("lbs"), py::arg("ubs"), py::arg("dampings"),
-          py::arg("feasibles"), py::arg("n"), py::arg("fallback"), py::arg("interior_point"),
+    m.def("solve", &solve_py, py::arg("levels"), py::arg("n"), py::arg("fallback"), py::arg("interior_point"),
           py::arg("ldp_min_rows"), py::arg("failing_levels"), py::arg("daqp_fault"));
-    m.def("screened_solve", &screened_solve_py, py::arg("As"), py::arg("lbs"), py::arg("ubs"), py::arg("dampings"),
-          py::arg("feasibles"), py::arg("previous"), py::arg("n"), py::arg("max_rounds"), py::arg("interior_point"),
-          py::arg("ldp_min_rows"), py::arg("failing_levels"), py::arg("daqp_fault"), py::arg("warm"));
-    py::class_<WarmStarts>(m, "WarmStarts", "A WorkingSetSolver's memory of the rows active at its last answer's QPs.")
+    py::class_<Screening>(m, "Screening", "A WorkingSetSolver's memory of the rows active at its last answer and at its QPs.")
         .def(py::init<>());
+    m.def("screened_solve", &screened_solve_py, py::arg("levels"), py::arg("n"), py::arg("max_rounds"),
+          py::arg("interior_point"), py::arg("ldp_min_rows"), py::arg("failing_levels"), py::arg("daqp_fault"),
+          py::arg("memory"), py::arg("warm_start"));
     m.def("check_level", &check_level, py::arg("A"), py::arg("lb"), py::arg("ub"));
     py::register_exception<LevelError>(m, "LevelError", PyExc_ValueError);
     m.def("timing", [] { return py::dict(py::arg("daqp") = timing.daqp, py::arg("factorisations") = timing.factorisations); },
