@@ -57,7 +57,8 @@ class BalanceTask(ComTask):
 
     def __init__(self, name: str, robot: RobotModel, reference: ReferenceTrajectory,
                  schedules: list[ContactSchedule], kp: float, margin: float = BALANCE_MARGIN):
-        super().__init__(name, [1, 1, 0], self._target, kp)
+        self._own_target = self._target   # (one bound method, for `rows` to know it by identity)
+        super().__init__(name, [1, 1, 0], self._own_target, kp)
         self.robot, self.reference, self.schedules = robot, reference, schedules
         self.margin = margin
         soles = [c.frame for c in robot.contacts]
@@ -65,13 +66,14 @@ class BalanceTask(ComTask):
         if unknown:
             raise ValueError(f"balance task {name!r}: contact schedules for {unknown}, not soles of robot {robot.name}")
         self._state: State | None = None
+        self._poses: tuple = (None, [])   # (the DataViews, the soles' (R, p) views there): see _reference_com
         self._compiled = BalanceTarget([c.vertices.mean(axis=0).tolist() for c in robot.contacts],
                                        [soles.index(s.frame) for s in schedules], reference.start_blend, ACROSS_LIMIT,
                                        SHIFT_PREVIEW, SHIFT_LEAD, SWITCH_BLEND, MAX_STEP, HULL_TOLERANCE)
 
     def rows(self, t: float, state: State):
         self._state = state
-        if self.target != self._target:   # a target given in its place: the ComTask's way
+        if self.target is not self._own_target:   # a target given in its place: the ComTask's way
             return super().rows(t, state)
         return self._com_rows(state, self._reference_com(t))
 
@@ -88,7 +90,10 @@ class BalanceTask(ComTask):
         for schedule in self.schedules:
             window = schedule.window_at(t)
             ends.append(None if window is None else window.end)
-        poses = [state.pose(c.frame_id) for c in self.robot.contacts]
+        views, poses = self._poses
+        if views is not state.views:   # (views follow their Data's updates: made once for it)
+            self._poses = state.views, [state.pose(c.frame_id) for c in self.robot.contacts]
+            poses = self._poses[1]
         return self._compiled.target(t, c, cd, cdd, ends, poses, state.views.com, self._hull)
 
     def _hull(self, soles: list[int]) -> tuple[list[tuple[float, float, float]], tuple[float, float]]:

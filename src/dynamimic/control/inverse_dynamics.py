@@ -28,6 +28,7 @@ from .stack import Stack
 from .tasks import DataViews, State
 
 GRAVITY = 9.81
+_FLOAT64 = np.dtype(np.float64)
 
 
 @dataclass
@@ -251,7 +252,7 @@ class InverseDynamics:
         if self.options.joint_limits:
             self._joint_limits.fill(state.q, state.v)
         levels = physical.levels + physical.limits
-        if any(0.0 < share < 1.0 for share in shares):
+        if [share for share in shares if 0.0 < share < 1.0]:
             levels.append(self._weight_transfer(contacts, shares, physical.rows.variables))
         levels += self._task_levels(state)
         return StepLevels(levels, len(physical.levels), physical.rows.variables, contacts, physical.rows)
@@ -260,7 +261,7 @@ class InverseDynamics:
         """The levels of the dynamics, the contacts, their force bounds and the limits for these soles in
         contact (the rows compiled: native/rows.cpp), kept while the soles and which of them may carry
         load stay the same."""
-        key = tuple((c, share > 0.0) for c, share in zip(contacts, shares))
+        key = (contacts, [share > 0.0 for share in shares])   # (compared, not hashed)
         if self._physical is None or self._physical[0] != key:
             rows = PhysicalRows([c.sole_rows for c in contacts], self.model.nv, self.force_unit, self._torque_rows,
                                 self._tau_scale)
@@ -313,17 +314,21 @@ class InverseDynamics:
 
     def _task_levels(self, state: State) -> list[Level]:
         """The task levels, their rows on q̈ only (the leading variables: hqp.Level), then the rest."""
-        levels = []
-        for _, tasks in self.stack.task_levels(state.t):
-            rows = [task.rows(state.t, state) for task in tasks]
-            if len(rows) == 1:
-                (A, rhs), name = rows[0], tasks[0].name
+        levels, t, damping = [], state.t, self.options.task_damping
+        for _, tasks in self.stack.task_levels(t):
+            if len(tasks) == 1:
+                A, rhs = tasks[0].rows(t, state)
+                name = tasks[0].name
             else:
+                rows = [task.rows(t, state) for task in tasks]
                 A, name = self._stacked(tasks, [J for J, _ in rows])
                 rhs = np.concatenate([r for _, r in rows])
-            # (any task's rows as arrays: np.asarray returns our tasks' own; the shapes are the solver's to check)
-            rhs = np.asarray(rhs, dtype=float)
-            levels.append(Level.of_arrays(np.asarray(A, dtype=float), rhs, rhs, name, self.options.task_damping))
+            # (any task's rows as float64 arrays, our tasks' own as they are; the shapes are the solver's to check)
+            if type(A) is not np.ndarray or A.dtype is not _FLOAT64:
+                A = np.asarray(A, dtype=float)
+            if type(rhs) is not np.ndarray or rhs.dtype is not _FLOAT64:
+                rhs = np.asarray(rhs, dtype=float)
+            levels.append(Level.of_arrays(A, rhs, rhs, name, damping))
         # Lowest level: where the tasks leave the motion free, the robot does not accelerate. Without it
         # the least-norm tie-break would trade ‖f‖ for ‖q̈‖ and let a task-free robot sag.
         levels.append(self._rest)
@@ -348,8 +353,9 @@ class InverseDynamics:
         step = self.levels(state)
         sol = self.solver.solve(step.levels, step.n)
         # the physical levels' largest violation (the first such level where none is violated)
-        worst = max(range(step.physical_levels), key=sol.worst.__getitem__)
+        physical = sol.worst[:step.physical_levels]
+        violation = max(physical)
         x = sol.x
         tau, forces, zmp = step.physical.outcome(self.views.nle, x)
         return StepResult(x[:self.model.nv].copy(), tau, {c.surface.frame: f for c, f in zip(step.contacts, forces)},
-                          zmp, sol, sol.worst[worst], step.levels[worst].name)
+                          zmp, sol, violation, step.levels[physical.index(violation)].name)

@@ -242,18 +242,20 @@ def run_inverse_dynamics(robot: RobotModel, reference: ReferenceTrajectory, stac
     reference.start_from(q)
     reference.on_grid(options.dt)
     v = np.zeros(model.nv)
-    out = {k: np.zeros((steps, d)) for k, d in (("q", model.nq), ("v", model.nv), ("a", model.nv),
-                                                 ("tau", model.nv - 6), ("zmp", 3), ("com", 3))}
+    Q, V, A, TAU, ZMP, COM = (np.zeros((steps, d)) for d in (model.nq, model.nv, model.nv, model.nv - 6, 3, 3))
     f_vertices = np.zeros((steps, len(frames), nvtx, 3))
     active = np.zeros((steps, len(frames)), dtype=bool)
     times = np.zeros(steps)
     failures = 0
+    # (what every iteration reads bound once: the loop's own work is ~10 % of a step)
+    column = {frame: j for j, frame in enumerate(frames)}
+    dt, clock, com = options.dt, time.perf_counter, idyn.views.com
     bar = tqdm(range(steps), desc="inverse dynamics", unit="step", disable=not progress if progress is not None else None)
     for k in bar:
-        t = k * options.dt
-        start = time.perf_counter()
+        t = k * dt
+        start = clock()
         res = idyn.step(t, q, v)
-        times[k] = time.perf_counter() - start
+        times[k] = clock() - start
         if res.physical_violation > PHYSICAL_TOL:
             cause = (f"the HQP failed ({res.solution.message})" if not res.solution.ok else
                      "the HQP's answer (reported optimal)")
@@ -261,21 +263,20 @@ def run_inverse_dynamics(robot: RobotModel, reference: ReferenceTrajectory, stac
                                   f"(level {res.physical_level!r}) by {res.physical_violation:.2g}, so no "
                                   "physical step exists for the stack here")
         failures += not res.solution.ok
-        out["q"][k], out["v"][k], out["a"][k], out["tau"][k] = q, v, res.a, res.tau
-        out["com"][k] = idyn.views.com
+        Q[k], V[k], A[k], TAU[k], COM[k] = q, v, res.a, res.tau, com
         for frame, f in res.forces.items():
-            j = frames.index(frame)
+            j = column[frame]
             active[k, j] = True
             f_vertices[k, j] = f
-        out["zmp"][k, :2] = res.zmp if res.zmp is not None else idyn.views.com[:2]
+        ZMP[k, :2] = res.zmp if res.zmp is not None else com[:2]
         performable.check(t, res, idyn)
-        v, step, fastest = advance(v, res.a, options.dt)   # v + a dt, v dt, max |v|
+        v, step, fastest = advance(v, res.a, dt)   # v + a dt, v dt, max |v|
         q = pin.integrate(model, q, step)
         if not (fastest < MAX_SPEED and q[2] > MIN_BASE_HEIGHT):   # (False for NaN and inf too)
             raise DivergenceError(t, f"the motion diverged at t = {t:.3f} s (base height {q[2]:.2f} m, largest "
                                   f"speed {fastest:.0f}): the stack could not keep the robot balanced")
-    return Motion(np.arange(steps) * options.dt, out["q"], out["v"], out["a"], out["tau"], frames,
-                  np.array([idyn.surfaces[f].vertices for f in frames]), f_vertices, active, out["zmp"], out["com"],
+    return Motion(np.arange(steps) * dt, Q, V, A, TAU, frames,
+                  np.array([idyn.surfaces[f].vertices for f in frames]), f_vertices, active, ZMP, COM,
                   robot.actuated_joint_names, failures, times, robot.name)
 
 

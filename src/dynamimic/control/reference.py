@@ -83,6 +83,13 @@ class ReferenceTrajectory:
         for the same (every posture group for the joints, the balance and the height for the COM, a
         sole's position and orientation for its frame). On the loop's grid (on_grid) from a table; at
         other instants computed, the last few dozen kept."""
+        dt = self._dt
+        if dt is not None and 0.0 <= t <= self.duration:   # (a tabulated instant of the grid, inline: ~3 µs a step)
+            k = round(t / dt)
+            if k * dt == t:
+                table = self._tables.get((key, k // GRID_CHUNK))
+                if table is not None:
+                    return table[k % GRID_CHUNK]
         t = self._clip(t)
         at = self._on_the_grid(t)
         if at is not None:

@@ -99,7 +99,7 @@ class ContactSchedule:
         landing and 1 → 0 before lifting (smoothstep), so that a switch moves the weight, not a jump
         in the torques. A window that starts at 0 or ends with the clip has no ramp on that side."""
         for w in self.windows:
-            if w.contains(t):
+            if w.start <= t <= w.end:
                 span = min(transition, 0.5 * (w.end - w.start))
                 if span <= 0.0:
                     return 1.0
@@ -149,7 +149,7 @@ class Stack:
     def task_levels(self, t: float) -> list[tuple[float, list]]:
         """The active tasks grouped into levels by priority, highest priority first (read-only: the same
         lists while the same entries are active, the control loop asks at every step)."""
-        active = tuple(e for e in self.tasks if e.active(t))
+        active = tuple([e for e in self.tasks if e.active(t)])   # (a list made first: no generator to resume)
         levels = self._grouped.get(active)
         if levels is None:
             levels = []
