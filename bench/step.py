@@ -8,7 +8,9 @@
    time and the real-time factor of the whole loop (or where the motion diverged);
 3. for each of our runs, the median time of the step's parts: Pinocchio's terms, building the levels,
    the HQP; and the HQP's mean time per step split into daqp, the factorisations, the rest of the
-   compiled cascade, and the Python around it.
+   compiled cascade, and the Python around it. The parts come from a second run of the same motion,
+   timed by wrappers (StepParts), which cost the step ~15 µs: the step times and real-time factors
+   above are from runs without them.
 
 TSID runs in its own environment (.venv-tsid, made by bench/setup_tsid.sh); without it the TSID
 column says so. Run: .venv/bin/python bench/step.py. Writes bench/results/step.json.
@@ -114,18 +116,24 @@ class StepParts:
 
 
 def ours(robot, reference: ReferenceMotion, seconds: float) -> tuple[dict, float]:
-    traj = ReferenceTrajectory(reference, robot)
-    start = time.perf_counter()
-    with StepParts() as parts:
-        motion = run_inverse_dynamics(robot, traj, default_stack(robot, traj, posture_kp=POSTURE_KP),
-                                      duration=seconds, progress=False)
-    wall = time.perf_counter() - start
+    """Our run's step times and real-time factor, then the same run again for its parts (StepParts)."""
+    motion, wall = _run(robot, reference, seconds)
     out = stats(motion.step_times)
     out["realtime_factor"] = float(motion.t[-1] / wall)
     out["hqp_failures"] = int(motion.hqp_failures)
+    with StepParts() as parts:
+        _run(robot, reference, seconds)
     out["parts_median_us"] = parts.medians_us()
     out["hqp_split_mean_us"] = parts.hqp_split_mean_us()
     return out, float(np.abs(motion.q[-1, 2] - motion.q[0, 2]))
+
+
+def _run(robot, reference: ReferenceMotion, seconds: float):
+    traj = ReferenceTrajectory(reference, robot)
+    start = time.perf_counter()
+    motion = run_inverse_dynamics(robot, traj, default_stack(robot, traj, posture_kp=POSTURE_KP),
+                                  duration=seconds, progress=False)
+    return motion, time.perf_counter() - start
 
 
 def parts_line(result: dict) -> str:
@@ -178,7 +186,7 @@ def main() -> None:
     print(parts_line(standing))
     if tsid.get("available"):
         print(f"standing, TSID weighted QP:       median {tsid['median_us']:.0f} us, p95 {tsid['p95_us']:.0f} us")
-        print(f"ratio dynamimic / TSID (median): {results['ratio_dynamimic_over_tsid_median']:.1f}")
+        print(f"ratio dynamimic / TSID (median): {results['ratio_dynamimic_over_tsid_median']:.2f}")
     else:
         print(f"TSID: {tsid['why']}")
     clips = [write_demo_dance(REPO / "bench" / "results" / "demo_dance.bvh")] + ([CLIP] if CLIP.is_file() else [])

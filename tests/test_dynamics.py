@@ -645,7 +645,7 @@ def test_the_compiled_com_rows_match_the_law_written_out(talos):
 def test_the_reference_on_the_loop_grid_is_the_reference_evaluated_at_each_instant(talos):
     """on_grid tabulates the targets for many of the loop's instants at once: the numbers are those of
     one evaluation at each instant, to the bit, through the start blend and across the table's chunks,
-    and they are read-only as the others."""
+    and they are read-only as the others; some joints' target (joints_of) gives the joints' entries."""
     from dataclasses import replace
 
     from dynamimic.control.reference import GRID_CHUNK
@@ -660,11 +660,16 @@ def test_the_reference_on_the_loop_grid_is_the_reference_evaluated_at_each_insta
         reference.start_from(start)
     gridded.on_grid(1e-3)
     sole = talos.contacts[0].frame_id
+    some = [(cols, reference.joints_of(cols)) for cols in (np.array([20, 3, 4, 0]), slice(2, 9))
+            for reference in (one_at_a_time, gridded)]   # joints out of order, and a run of them
     for k in (0, 1, 250, 499, 500, 501, GRID_CHUNK - 1, GRID_CHUNK, GRID_CHUNK + 1, 2 * GRID_CHUNK + 400, 2500):
         t = k * 1e-3
         for target in (lambda r: r.joints(t), lambda r: r.com_state(t), lambda r: r.frame_state(sole, t)):
             for a, b in zip(target(one_at_a_time), target(gridded)):
                 np.testing.assert_array_equal(a, b)
+        for cols, joints_of in some:   # (their own tables on the grid: the joints' entries)
+            for a, b in zip(one_at_a_time.joints(t), joints_of(t)):
+                np.testing.assert_array_equal(a[cols], b)
         assert gridded.joints(t)[0] is gridded.joints(t)[0]   # read from the table
         with pytest.raises(ValueError):
             gridded.joints(t)[1][0] = 0.0

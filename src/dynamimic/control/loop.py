@@ -128,13 +128,8 @@ class Motion:
 
 
 def posture_target(reference: ReferenceTrajectory, v_indices: np.ndarray):
-    cols = contiguous_index(np.asarray(v_indices) - 6)
-
-    def target(t: float):
-        q, v, a = reference.joints(t)
-        return q[cols], v[cols], a[cols]
-
-    return target
+    """The reference of the joints with these v indices (ReferenceTrajectory.joints_of)."""
+    return reference.joints_of(contiguous_index(np.asarray(v_indices) - 6))
 
 
 def default_stack(robot: RobotModel, reference: ReferenceTrajectory, posture_kp: float = 100.0,

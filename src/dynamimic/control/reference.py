@@ -150,9 +150,14 @@ class ReferenceTrajectory:
         x, xd, xdd = spline.states(np.minimum(times, self.duration))
         blending = np.flatnonzero(times < self.start_blend)
         if blending.size:
+            # min_jerk_blend's operations on all these instants at once: the rise's factors per instant as
+            # it computes them (Python floats), then each array operation on the rows together (the same
+            # numbers; one instant at a time, the first chunk of a target cost ~10 ms)
             x0 = self._origin(key, *origin)
-            for i in blending.tolist():
-                x[i], xd[i], xdd[i] = self.blend(float(times[i]), x0, (x[i], xd[i], xdd[i]))
+            rises = [min_jerk(float(times[i]) / self.start_blend, self.start_blend) for i in blending.tolist()]
+            s, ds, dds = (np.array(factor)[:, None] for factor in zip(*rises))
+            dx, v, a = x[blending] - x0, xd[blending], xdd[blending]
+            x[blending], xd[blending], xdd[blending] = x0 + s * dx, s * v + ds * dx, s * a + 2 * ds * v + dds * dx
         return x, xd, xdd
 
     def _clip(self, t: float) -> float:
@@ -161,6 +166,16 @@ class ReferenceTrajectory:
     def joints(self, t: float):
         """(q*, q̇*, q̈*) of the actuated joints at time t (held constant outside the clip)."""
         return self._state("joints", self._joints, self._joint_origin, t)
+
+    def joints_of(self, cols: slice | np.ndarray):
+        """t -> (q*, q̇*, q̈*) of some of the actuated joints (`cols`: their indices among them, a slice or an
+        index array), joints(t)'s entries: a target of its own, with its own tables on the loop's grid
+        (a posture task of joints out of order then reads its rows, where cutting them out of joints(t)
+        made three copies a step)."""
+        key = ("joints", (cols.start, cols.stop) if isinstance(cols, slice) else tuple(np.asarray(cols).tolist()))
+        spline = _Columns(self._joints, cols)
+        origin = (lambda: self._joints.value(0.0)[cols], lambda q: q[7:][cols])
+        return lambda t: self._state(key, spline, origin, t)
 
     def blend(self, t: float, x0, state):
         """(x, ẋ, ẍ) of a target blended from its start value x0 to `state` over the start blend."""
@@ -251,6 +266,23 @@ class Spline:
         k = np.clip(np.searchsorted(self._breaks, t, side="right") - 1, 0, len(self.coef) - 1)
         c = self.coef[k]
         return _horner(c[:, 0], c[:, 1], c[:, 2], c[:, 3], (t - self._breaks[k])[:, None])
+
+
+class _Columns:
+    """Some columns of a Spline's values, with its `value`, `state` and `states` (the same numbers: each
+    column's are its own)."""
+
+    def __init__(self, spline: Spline, cols: slice | np.ndarray):
+        self._spline, self._cols = spline, cols
+
+    def value(self, t: float) -> np.ndarray:
+        return self._spline.value(t)[self._cols]
+
+    def state(self, t: float):
+        return tuple(a[self._cols] for a in self._spline.state(t))
+
+    def states(self, t: np.ndarray):
+        return tuple(a[:, self._cols] for a in self._spline.states(t))
 
 
 def _horner(c0, c1, c2, c3, h):

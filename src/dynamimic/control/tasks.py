@@ -125,8 +125,9 @@ class PostureTask:
 
     def rows(self, t: float, state: State):
         q_ref, v_ref, a_ref = self.target(t)
-        if self._J is None or self._J.shape[1] != state.model.nv:
-            self._J = np.zeros((len(self.v_indices), state.model.nv))
+        nv = len(state.v)
+        if self._J is None or self._J.shape[1] != nv:
+            self._J = np.zeros((len(self.v_indices), nv))
             self._J[np.arange(len(self.v_indices)), self.v_indices] = 1.0
         return self._J, self._rhs().rhs(q_ref, v_ref, a_ref, state.q, state.v)
 
@@ -197,6 +198,7 @@ class ComTask:
         self.target = target
         self.kp, self.kd = kp, derivative_gain(kp)
         self._pd: tuple[tuple, ComPD] | None = None   # ((kp, kd), the compiled PD): see _rhs
+        self._jacobian: tuple = (None, None)   # (DataViews, the axes' rows of its Jcom): see _com_rows
 
     def __repr__(self):
         return f"ComTask({self.name!r}, axes={self.mask.astype(int).tolist()}, kp={self.kp:g})"
@@ -207,7 +209,12 @@ class ComTask:
     def _com_rows(self, state: State, target):
         """The rows from the target (c*, ċ*, c̈*), 3 entries each (the task's axes are picked from them)."""
         views = state.views
-        return views.Jcom[self._axes], self._rhs().rhs(*target, views.com, views.vcom, views.acom)
+        kept, J = self._jacobian
+        if kept is not views:
+            J = views.Jcom[self._axes]
+            # (a slice of the view is a view too, which follows its Data's updates: kept; fancy indexing copies)
+            self._jacobian = (views, J) if isinstance(self._axes, slice) else (None, None)
+        return J, self._rhs().rhs(*target, views.com, views.vcom, views.acom)
 
     def _rhs(self) -> ComPD:
         """The PD law compiled (native/rows.cpp, operation for operation as the Python floats it replaced:
