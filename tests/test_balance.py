@@ -89,6 +89,23 @@ def test_balance_target_moves_onto_the_stance_sole_before_the_other_lifts(talos)
     assert np.allclose(targets[-1], targets[0], atol=1e-6)   # back between them once the switch has blended
 
 
+def test_the_balance_rows_are_the_com_law_toward_the_balance_target(talos):
+    """BalanceTask.rows (the target and the COM's PD in one compiled call) against its target (from a twin
+    task, whose memory of the steps is the same) put in the PD law written out: to the bit, through a weight
+    shift; the rows are J_com's x-y rows."""
+    windows = [Window(-np.inf, 1.5), Window(2.2, np.inf)]
+    task, _, state = balance_on(talos, windows)
+    twin, _, _ = balance_on(talos, windows)
+    twin._state = state
+    com, vcom, acom = state.data.com[0], state.data.vcom[0], state.data.acom[0]
+    for t in np.arange(0.8, 1.6, 0.01):
+        J, rhs = task.rows(t, state)
+        c, cd, cdd = twin.target(t)
+        expected = task.kd * (cd[:2] - vcom[:2]) + task.kp * (c[:2] - com[:2]) + (cdd[:2] - acom[:2])
+        np.testing.assert_array_equal(rhs, expected)
+        np.testing.assert_array_equal(J, state.data.Jcom[:2])
+
+
 def test_a_lift_off_called_off_after_the_weight_shift_moves_the_target_back_without_a_jump(talos):
     lift, call_off = 1.5, 1.45
     task, schedules, state = balance_on(talos, [Window(-np.inf, lift), Window(2.2, np.inf)])

@@ -66,7 +66,7 @@ class BalanceTask(ComTask):
         if unknown:
             raise ValueError(f"balance task {name!r}: contact schedules for {unknown}, not soles of robot {robot.name}")
         self._state: State | None = None
-        self._poses: tuple = (None, [])   # (the DataViews, the soles' (R, p) views there): see _reference_com
+        self._poses: tuple = (None, [])   # (the DataViews, the soles' (R, p) views there): see _arguments
         self._compiled = BalanceTarget([c.vertices.mean(axis=0).tolist() for c in robot.contacts],
                                        [soles.index(s.frame) for s in schedules], reference.start_blend, ACROSS_LIMIT,
                                        SHIFT_PREVIEW, SHIFT_LEAD, SWITCH_BLEND, MAX_STEP, HULL_TOLERANCE)
@@ -75,18 +75,20 @@ class BalanceTask(ComTask):
         self._state = state
         if self.target is not self._own_target:   # a target given in its place: the ComTask's way
             return super().rows(t, state)
-        return self._com_rows(state, self._reference_com(t))
+        views = state.views   # (the target and the COM's PD toward it in one compiled call)
+        return self._com_jacobian(views), self._compiled.rows(*self._arguments(t), views.vcom, views.acom, self.kp, self.kd)
 
     def _target(self, t: float):
-        return tuple(np.array(x) for x in self._reference_com(t))
+        if self._state is None:
+            return self.reference.com_state(t)
+        return tuple(np.array(x) for x in self._compiled.target(*self._arguments(t)))
 
-    def _reference_com(self, t: float) -> tuple[list[float], list[float], list[float]]:
-        """The target (c*, ċ*, c̈*), 3 floats each: the x-y of the rule, the reference's height."""
+    def _arguments(self, t: float) -> tuple:
+        """BalanceTarget's arguments at t: the reference COM's (c, ċ, c̈), per schedule the end of its contact
+        window at t (None: none), the soles' (R, p), the COM now, and the hulls' callback."""
         c, cd, cdd = self.reference.com_state(t)
         state = self._state
-        if state is None:
-            return c.tolist(), cd.tolist(), cdd.tolist()
-        ends = []   # per schedule, the end of its contact window at t, or None
+        ends = []
         for schedule in self.schedules:
             window = schedule.window_at(t)
             ends.append(None if window is None else window.end)
@@ -94,7 +96,7 @@ class BalanceTask(ComTask):
         if views is not state.views:   # (views follow their Data's updates: made once for it)
             self._poses = state.views, [state.pose(c.frame_id) for c in self.robot.contacts]
             poses = self._poses[1]
-        return self._compiled.target(t, c, cd, cdd, ends, poses, state.views.com, self._hull)
+        return t, c, cd, cdd, ends, poses, state.views.com, self._hull
 
     def _hull(self, soles: list[int]) -> tuple[list[tuple[float, float, float]], tuple[float, float]]:
         """The edges and the centre of the hull of these soles' vertices (_hull_edges): BalanceTarget asks

@@ -209,12 +209,16 @@ class ComTask:
     def _com_rows(self, state: State, target):
         """The rows from the target (c*, ċ*, c̈*), 3 entries each (the task's axes are picked from them)."""
         views = state.views
+        return self._com_jacobian(views), self._rhs().rhs(*target, views.com, views.vcom, views.acom)
+
+    def _com_jacobian(self, views: DataViews) -> np.ndarray:
+        """The rows of J_com on the task's axes."""
         kept, J = self._jacobian
         if kept is not views:
             J = views.Jcom[self._axes]
             # (a slice of the view is a view too, which follows its Data's updates: kept; fancy indexing copies)
             self._jacobian = (views, J) if isinstance(self._axes, slice) else (None, None)
-        return J, self._rhs().rhs(*target, views.com, views.vcom, views.acom)
+        return J
 
     def _rhs(self) -> ComPD:
         """The PD law compiled (native/rows.cpp, operation for operation as the Python floats it replaced:

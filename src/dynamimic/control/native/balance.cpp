@@ -1,9 +1,11 @@
-// The balance task's target (control/balance.py says what it is), compiled: it runs at every control step
-// on 2-vectors, and in Python floats it took ~30 µs of a standing step of ~270 µs. Written as Python
+// The balance task's target (control/balance.py says what it is), and its rows' right-hand side, compiled:
+// it runs at every control step on 2-vectors, and in Python floats it took ~30 µs of a standing step of
+// ~270 µs. Written as Python
 // evaluated it, operation for operation (Python's max and min, its ** as libm's pow, its tuple order),
 // and compiled without contraction into fused multiply-adds (setup.py), so that the target is the same
 // to the bit. The hulls of the soles come from Python (scipy's qhull), called back where a sole moved.
 
+#include <pybind11/eigen.h>
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
@@ -16,6 +18,7 @@
 #include <vector>
 
 #include "arrays.h"
+#include "com_pd.h"
 
 namespace py = pybind11;
 
@@ -128,7 +131,31 @@ class BalanceTarget {
     // kept here, a bound method of the task would make a cycle that Python's collector cannot see.)
     py::tuple target(double t, py::handle c_in, py::handle cd_in, py::handle cdd_in, const py::list& ends,
                      const py::list& poses, py::handle com_in, const py::function& hull) {
-        const char* who = "BalanceTarget.target";
+        const Target x = computed(t, c_in, cd_in, cdd_in, ends, poses, com_in, hull, "BalanceTarget.target");
+        return py::make_tuple(x[0], x[1], x[2]);
+    }
+
+    // The balance task's rows' right-hand side: the COM's PD (com_pd, gains kp and kd) on x and y toward the
+    // target, `vcom` and `acom` the COM's rate and drift now (the other arguments: target's).
+    Eigen::VectorXd rows(double t, py::handle c_in, py::handle cd_in, py::handle cdd_in, const py::list& ends,
+                         const py::list& poses, py::handle com_in, const py::function& hull, py::handle vcom_in,
+                         py::handle acom_in, double kp, double kd) {
+        const char* who = "BalanceTarget.rows";
+        const Target x = computed(t, c_in, cd_in, cdd_in, ends, poses, com_in, hull, who);
+        std::vector<py::object> keep;
+        const auto com = vector_view(com_in, 3, "the COM needs 3 entries", keep, who);
+        const auto vcom = vector_view(vcom_in, 3, "the COM's rate needs 3 entries", keep, who);
+        const auto acom = vector_view(acom_in, 3, "the COM's drift needs 3 entries", keep, who);
+        Eigen::VectorXd rhs(2);
+        for (int a = 0; a < 2; ++a) rhs[a] = dynamimic::com_pd(kp, kd, x[0][a], x[1][a], x[2][a], com[a], vcom[a], acom[a]);
+        return rhs;
+    }
+
+  private:
+    using Target = std::array<std::array<double, 3>, 3>;   // (c*, ċ*, c̈*)
+
+    Target computed(double t, py::handle c_in, py::handle cd_in, py::handle cdd_in, const py::list& ends,
+                    const py::list& poses, py::handle com_in, const py::function& hull, const char* who) {
         std::vector<py::object> keep;
         const auto c = vector_view(c_in, 3, "the reference COM needs 3 entries", keep, who);
         const auto cd = vector_view(cd_in, 3, "the reference COM's rate needs 3 entries", keep, who);
@@ -141,9 +168,7 @@ class BalanceTarget {
             frames.push_back(schedule_soles_[i]);
             frame_ends.push_back(ends[i].cast<double>());
         }
-        auto triple = [](double x, double y, double z) { return std::array<double, 3>{x, y, z}; };
-        if (frames.empty()) return py::make_tuple(triple(c[0], c[1], c[2]), triple(cd[0], cd[1], cd[2]),
-                                                  triple(cdd[0], cdd[1], cdd[2]));
+        if (frames.empty()) return {{{c[0], c[1], c[2]}, {cd[0], cd[1], cd[2]}, {cdd[0], cdd[1], cdd[2]}}};
         read_placements(poses, keep);
         if (!start_) {
             const auto com = vector_view(com_in, 3, "the COM needs 3 entries", keep, who);
@@ -156,11 +181,9 @@ class BalanceTarget {
         point = from_switch(t, support, point);
         if (const auto held = inside(point.p, frames, hull)) point = {*held, {0.0, 0.0}, {0.0, 0.0}};   // at rest
         last_ = Last{support, t, point.p, point.v};
-        return py::make_tuple(triple(point.p[0], point.p[1], c[2]), triple(point.v[0], point.v[1], cd[2]),
-                              triple(point.a[0], point.a[1], cdd[2]));
+        return {{{point.p[0], point.p[1], c[2]}, {point.v[0], point.v[1], cd[2]}, {point.a[0], point.a[1], cdd[2]}}};
     }
 
-  private:
     using Support = std::pair<std::vector<int>, std::vector<int>>;   // the soles in contact, the stance soles
     // Before a sole lifts (the others staying): the share in [0, 1] of the target moved onto the stance
     // soles, its two rates, and those soles.
@@ -373,7 +396,10 @@ void bind_balance(py::module_& m) {
              py::arg("across_limit"), py::arg("shift_preview"), py::arg("shift_lead"), py::arg("switch_blend"),
              py::arg("max_step"), py::arg("hull_tolerance"))
         .def("target", &BalanceTarget::target, py::arg("t"), py::arg("c"), py::arg("cd"), py::arg("cdd"),
-             py::arg("ends"), py::arg("poses"), py::arg("com"), py::arg("hull"));
+             py::arg("ends"), py::arg("poses"), py::arg("com"), py::arg("hull"))
+        .def("rows", &BalanceTarget::rows, py::arg("t"), py::arg("c"), py::arg("cd"), py::arg("cdd"), py::arg("ends"),
+             py::arg("poses"), py::arg("com"), py::arg("hull"), py::arg("vcom"), py::arg("acom"), py::arg("kp"),
+             py::arg("kd"));
 }
 
 }  // namespace dynamimic

@@ -36,6 +36,7 @@
 #include <cmath>
 
 #include "arrays.h"
+#include "com_pd.h"
 
 namespace py = pybind11;
 using Mat = Eigen::MatrixXd;
@@ -332,7 +333,7 @@ class ComPD {
         Vec out(static_cast<Eigen::Index>(axes_.size()));
         for (size_t i = 0; i < axes_.size(); ++i) {
             const int a = axes_[i];
-            out[static_cast<Eigen::Index>(i)] = kd_ * (cd_ref[a] - cd[a]) + kp_ * (c_ref[a] - c[a]) + (cdd_ref[a] - cdd[a]);
+            out[static_cast<Eigen::Index>(i)] = dynamimic::com_pd(kp_, kd_, c_ref[a], cd_ref[a], cdd_ref[a], c[a], cd[a], cdd[a]);
         }
         return out;
     }
