@@ -189,9 +189,12 @@ class InverseDynamics:
 
     def _update_contacts(self, t: float) -> None:
         for schedule in self.stack.contacts:
-            self._gate_lift_off(t, schedule)
-            self._gate_touch_down(t, schedule)
-            on = schedule.active(t)
+            window = schedule.window_at(t)   # (asked again only where a gate moved the windows)
+            if self._gate_lift_off(t, schedule, window):
+                window = schedule.window_at(t)
+            if self._gate_touch_down(t, schedule, window):
+                window = schedule.window_at(t)
+            on = window is not None
             if on and schedule.frame not in self.active:
                 self.waiting.pop(schedule.frame, None)
                 surface = self.surfaces[schedule.frame]
@@ -201,33 +204,36 @@ class InverseDynamics:
             elif not on:
                 self.active.pop(schedule.frame, None)
 
-    def _gate_lift_off(self, t: float, schedule) -> None:
+    def _gate_lift_off(self, t: float, schedule, window) -> bool:
         """A sole starts to shed its load (`transition` s before its lift-off) only once the COM and
         the capture point c + ċ/ω lie READY_MARGIN inside the other soles in contact; until then the
         lift-off waits (the balance task holds its target on the stance sole meanwhile), and a swing
         left shorter than MIN_SWING is not taken. A COM still between the feet at lift-off is outside
-        the support, from where no ZMP brings it back (05_12 at 1.26 s: 19 cm out, fell at 1.96 s)."""
-        window = schedule.window_at(t)
+        the support, from where no ZMP brings it back (05_12 at 1.26 s: 19 cm out, fell at 1.96 s).
+        `window`: the schedule's at t; True where the windows were changed."""
         if (window is None or not math.isfinite(window.end) or window.end - t > self.options.transition
                 or (schedule.frame, window.end) in self._committed
                 or any(c.start == window.end for c in schedule.cuts)):   # a slide starts: not a swing
-            return
+            return False
         if self._weight_on_the_others(schedule.frame):
             self._committed.add((schedule.frame, window.end))
-        else:
-            schedule.postpone_lift_off(window, t + self.options.transition + self.options.dt, MIN_SWING)
+            return False
+        schedule.postpone_lift_off(window, t + self.options.transition + self.options.dt, MIN_SWING)
+        return True
 
-    def _gate_touch_down(self, t: float, schedule) -> None:
+    def _gate_touch_down(self, t: float, schedule, window) -> bool:
         """A sole due to land is given contact only once it is TOUCH_HEIGHT from the floor; until then
         its touch-down waits (the swing target waits at its landing pose) and `waiting` holds when it
         was due. A contact made higher "lands" a sole in the air, and its rows pull it down while the
-        floor's forces already carry it. The wait stops `transition` s before the window's end."""
-        window = schedule.window_at(t)
+        floor's forces already carry it. The wait stops `transition` s before the window's end.
+        `window`: the schedule's at t; True where the windows were changed."""
         if window is None or schedule.frame in self.active or t + self.options.dt >= window.end - self.options.transition:
-            return
+            return False
         if self.state.placement(self.surfaces[schedule.frame].frame_id)[11] > TOUCH_HEIGHT:
             self.waiting.setdefault(schedule.frame, window.start)
             schedule.postpone_landing(window, t + self.options.dt)
+            return True
+        return False
 
     def _weight_on_the_others(self, frame: str) -> bool:
         others = [f for f in self.active if f != frame]

@@ -1250,15 +1250,14 @@ struct Hierarchy {
     std::vector<Array> As, lbs, ubs;
     std::vector<double> dampings;
     std::vector<bool> feasibles;
-    std::vector<std::string> names;
+    py::sequence given;   // the Level objects (their names: `name`)
     int n;
 
-    Hierarchy(const py::sequence& levels, int n_) : n(n_) {
+    Hierarchy(const py::sequence& levels, int n_) : given(levels), n(n_) {
         // (the attribute names made once, and kept to the end: a static py::str would be released after
         // the interpreter has gone)
         static const py::handle A = py::str("A").release(), lb = py::str("lb").release(), ub = py::str("ub").release(),
-                                damping = py::str("damping").release(), feasible = py::str("feasible").release(),
-                                name = py::str("name").release();
+                                damping = py::str("damping").release(), feasible = py::str("feasible").release();
         const size_t count = py::len(levels);
         for (auto* v : {&As, &lbs, &ubs}) v->reserve(count);
         for (size_t k = 0; k < count; ++k) {
@@ -1268,8 +1267,11 @@ struct Hierarchy {
             ubs.push_back(converted<Array>(level.attr(ub)));
             dampings.push_back(level.attr(damping).cast<double>());
             feasibles.push_back(level.attr(feasible).cast<bool>());
-            names.push_back(level.attr(name).cast<std::string>());
         }
+    }
+
+    std::string name(size_t k) const {   // (read where needed only: the screened levels')
+        return given[k].attr("name").cast<std::string>();
     }
 
     size_t size() const { return As.size(); }
@@ -1366,7 +1368,7 @@ py::dict screened_solve_py(const py::sequence& levels, int n, int max_rounds, py
         const double *lb = h.lbs[k].data(), *ub = h.ubs[k].data();
         const int m = h.rows(k);
         if (std::equal(lb, lb + m, ub)) continue;   // equality rows only: not screened
-        const auto before = memory.active.find({h.names[k], m});
+        const auto before = memory.active.find({h.name(k), m});
         keeps[k].resize(m);
         for (int i = 0; i < m; ++i) keeps[k][i] = lb[i] == ub[i] || (before != memory.active.end() && before->second[i]);
     }
@@ -1409,7 +1411,7 @@ py::dict screened_solve_py(const py::sequence& levels, int n, int max_rounds, py
     }
     for (size_t k = 0; k < h.size(); ++k) {
         if (keeps[k].empty()) continue;
-        std::vector<char>& active = memory.active[{h.names[k], h.rows(k)}];
+        std::vector<char>& active = memory.active[{h.name(k), h.rows(k)}];
         active.resize(h.rows(k));
         const double *lb = h.lbs[k].data(), *ub = h.ubs[k].data();
         for (int i = 0; i < h.rows(k); ++i) {
