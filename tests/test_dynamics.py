@@ -551,9 +551,10 @@ def test_the_compiled_physical_rows_match_the_model_written_out(talos, friction)
     np.testing.assert_allclose(torque_lo, -1.0 - data.nle[torque_rows] * scale, rtol=1e-15, atol=1e-15)
     np.testing.assert_allclose(torque_hi, 1.0 - data.nle[torque_rows] * scale, rtol=1e-15, atol=1e-15)
 
-    # an answer x read back: τ from the actuated rows, the vertex forces B ρ (N), their ZMP
+    # an answer x read back: q̈, τ from the actuated rows, the vertex forces B ρ (N), their ZMP
     x = rng.normal(0.0, 1.0, n)
-    tau, forces, zmp = rows.outcome(data.nle, x)
+    a, tau, forces, zmp = rows.outcome(data.nle, x)
+    np.testing.assert_array_equal(a, x[:model.nv])
     np.testing.assert_allclose(tau, dyn_A[6:] @ x + data.nle[6:], rtol=1e-12, atol=1e-9)
     col, total, about = model.nv, 0.0, np.zeros(2)
     for c, f, p in zip(contacts, forces, vertices):

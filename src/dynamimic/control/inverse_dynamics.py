@@ -361,7 +361,6 @@ class InverseDynamics:
         # the physical levels' largest violation (the first such level where none is violated)
         physical = sol.worst[:step.physical_levels]
         violation = max(physical)
-        x = sol.x
-        tau, forces, zmp = step.physical.outcome(self.views.nle, x)
-        return StepResult(x[:self.model.nv].copy(), tau, {c.surface.frame: f for c, f in zip(step.contacts, forces)},
-                          zmp, sol, violation, step.levels[physical.index(violation)].name)
+        a, tau, forces, zmp = step.physical.outcome(self.views.nle, sol.x)
+        return StepResult(a, tau, {c.surface.frame: f for c, f in zip(step.contacts, forces)}, zmp, sol, violation,
+                          step.levels[physical.index(violation)].name)

@@ -167,9 +167,10 @@ class PhysicalRows {
         }
     }
 
-    // The step's answer x read back: τ = the actuated rows of the dynamics times x, plus b's; per sole its
-    // vertex forces (world, N); and the ZMP of the vertex forces (eq. 11: their moment about the origin's
-    // vertical axis over their total normal force), None where that total is below 1e-6 N.
+    // The step's answer x read back: q̈ (x's first nv entries); τ = the actuated rows of the dynamics times
+    // x, plus b's; per sole its vertex forces (world, N); and the ZMP of the vertex forces (eq. 11: their
+    // moment about the origin's vertical axis over their total normal force), None where that total is
+    // below 1e-6 N.
     py::tuple outcome(py::handle b_in, py::handle x_in) const {
         std::vector<py::object> keep;
         auto in = [&](py::handle h, Eigen::Index rows, const char* what) {
@@ -190,7 +191,7 @@ class PhysicalRows {
             col += k;
         }
         py::object zmp = normal > 1e-6 ? py::cast(Vec(moment / normal)) : py::none();
-        return py::make_tuple(std::move(tau), forces, zmp);
+        return py::make_tuple(Vec(x.head(nv_)), std::move(tau), forces, zmp);
     }
 
     // The rows as `fill` last wrote them, seen in place (read-only views, which follow each refill):
