@@ -249,7 +249,8 @@ class InverseDynamics:
 
     # ----- levels -----
     def levels(self, state: State) -> StepLevels:
-        """The hierarchy of this step (StepLevels)."""
+        """The hierarchy of this step (StepLevels; its physical levels' arrays are refilled by the next
+        step's: read them before)."""
         contacts = list(self.active.values())
         shares = [self.stack.schedule(c.surface.frame).load_share(state.t, self.options.transition, self.t_end)
                   for c in contacts]
