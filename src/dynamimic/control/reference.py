@@ -172,8 +172,8 @@ class ReferenceTrajectory:
         index array), joints(t)'s entries: a target of its own, with its own tables on the loop's grid
         (a posture task of joints out of order then reads its rows, where cutting them out of joints(t)
         made three copies a step)."""
-        key = ("joints", (cols.start, cols.stop) if isinstance(cols, slice) else tuple(np.asarray(cols).tolist()))
         spline = _Columns(self._joints, cols)
+        key = ("joints", spline)   # (its own: a key hashed at every step, which a tuple of the indices is not cheaply)
         origin = (lambda: self._joints.value(0.0)[cols], lambda q: q[7:][cols])
         return lambda t: self._state(key, spline, origin, t)
 
