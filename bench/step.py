@@ -9,7 +9,7 @@
 3. for each of our runs, the median time of the step's parts: Pinocchio's terms, building the levels,
    the HQP; and the HQP's mean time per step split into daqp, the factorisations, the rest of the
    compiled cascade, and the Python around it. The parts come from a second run of the same motion,
-   timed by wrappers (StepParts), which cost the step ~15 µs: the step times and real-time factors
+   timed by wrappers (StepParts), which cost the step ~20 µs: the step times and real-time factors
    above are from runs without them.
 
 TSID runs in its own environment (.venv-tsid, made by bench/setup_tsid.sh); without it the TSID

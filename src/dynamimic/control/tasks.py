@@ -198,7 +198,7 @@ class ComTask:
         self.target = target
         self.kp, self.kd = kp, derivative_gain(kp)
         self._pd: tuple[tuple, ComPD] | None = None   # ((kp, kd), the compiled PD): see _rhs
-        self._jacobian: tuple = (None, None)   # (DataViews, the axes' rows of its Jcom): see _com_rows
+        self._jacobian: tuple = (None, None)   # (DataViews, the axes' rows of its Jcom): see _com_jacobian
 
     def __repr__(self):
         return f"ComTask({self.name!r}, axes={self.mask.astype(int).tolist()}, kp={self.kp:g})"

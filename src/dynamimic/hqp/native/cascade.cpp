@@ -1225,7 +1225,6 @@ py::tuple check_level(const RowArray& A, const RowArray& lb, const RowArray& ub)
 }
 
 using Array = py::array_t<double, py::array::c_style | py::array::forcecast>;
-using BoolArray = py::array_t<bool, py::array::c_style | py::array::forcecast>;
 
 // The arrays as given where they already are C-contiguous arrays of T, else converted. (The solves take
 // numpy arrays and convert here: pybind11's own conversion to array_t calls numpy's PyArray_FromAny even
@@ -1237,15 +1236,10 @@ Converted converted(const py::array& a) {
     if (!out) throw py::error_already_set();
     return out;
 }
-std::vector<Array> converted(const std::vector<py::array>& arrays) {
-    std::vector<Array> out;
-    out.reserve(arrays.size());
-    for (const auto& a : arrays) out.push_back(converted<Array>(a));
-    return out;
-}
 
-// The levels as Python hands them (hqp.Level objects: their A, lb, ub, damping, feasible and name read
-// here, where five lists built in Python cost the control loop ~5 µs a step), checked once.
+// The levels as Python hands them (hqp.Level objects: their A, lb, ub, damping and feasible read here,
+// their name where the level is screened; five lists built in Python cost the control loop ~5 µs a
+// step), checked once.
 struct Hierarchy {
     std::vector<Array> As, lbs, ubs;
     std::vector<double> dampings;
