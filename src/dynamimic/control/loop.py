@@ -309,7 +309,7 @@ class Performability:
                 raise DivergenceError(t, f"at t = {t:.3f} s {self.names[j]} is {excess * 1e3:.0f} mrad beyond its position "
                                       "limit: the stack could not keep the motion performable")
         for frame, contact in idyn.active.items():
-            x, y, z = idyn.state.placement(contact.surface.frame_id)[9:]
+            x, y, z = idyn.state.pose(contact.frame_id)[1].tolist()
             x0, y0, z0 = contact.anchor_position
             slip = math.hypot(x - x0, y - y0)
             if slip > MAX_SOLE_SLIP:
