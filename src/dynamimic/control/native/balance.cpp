@@ -1,9 +1,8 @@
 // The balance task's target (control/balance.py says what it is), and its rows' right-hand side, compiled:
 // it runs at every control step on 2-vectors, and in Python floats it took ~30 µs of a standing step of
-// ~270 µs. Written as Python
-// evaluated it, operation for operation (Python's max and min, its ** as libm's pow, its tuple order),
-// and compiled without contraction into fused multiply-adds (setup.py), so that the target is the same
-// to the bit. The hulls of the soles come from Python (scipy's qhull), called back where a sole moved.
+// ~270 µs. Written as Python evaluated it, operation for operation (Python's max and min, its ** as
+// libm's pow, its tuple order), and compiled without contraction into fused multiply-adds (setup.py), so
+// that the target is the same to the bit. The hulls of the soles come from Python (scipy's qhull), called back where a sole moved.
 
 #include <pybind11/eigen.h>
 #include <pybind11/pybind11.h>

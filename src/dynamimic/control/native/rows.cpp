@@ -19,9 +19,10 @@
 // axes and B_i the per-vertex generators (the friction pyramid's, or I₃): SoleRows holds a sole's.
 //
 // braking_bound and JointLimits: the joint-limit level's bounds on q̈ (inverse_dynamics.braking_bound
-// says what they are; JointLimits.fill writes them in place too). Written as numpy evaluates them, operation for operation, and compiled without
-// contraction into fused multiply-adds (setup.py), so that the bounds are the same to the bit; min and
-// max let a NaN through, as numpy's do, for the level check to find.
+// says what they are; JointLimits.fill writes them in place too). Written as numpy evaluates them,
+// operation for operation, and compiled without contraction into fused multiply-adds (setup.py), so that
+// the bounds are the same to the bit; min and max let a NaN through, as numpy's do, for the level check
+// to find.
 //
 // PosturePD, ComPD and OperationalRows: the posture, COM and operational tasks' rows. advance: the loop's velocity update.
 //
