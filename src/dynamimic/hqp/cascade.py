@@ -87,7 +87,7 @@ def solve_screened(levels: list[Level], n: int, max_rounds: int, memory: _cascad
                               *_settings(), memory, warm_start))
 
 
-def _checked(levels: list[Level], n: int, compiled, *arguments) -> dict:
+def _checked(levels: list[Level], n: int, compiled, *arguments) -> tuple:
     """compiled(*arguments), which checks every level; where one fails, check_levels names it."""
     try:
         return compiled(*arguments)
@@ -101,13 +101,13 @@ def _settings() -> tuple:
     return LDP_MIN_ROWS, list(SIMULATED_FAILURES), _DAQP_FAULTS[SIMULATED_DAQP_FAULT]
 
 
-def _solution(out: dict) -> Solution:
-    failed = out["failed_level"]
-    status, message = "optimal", ""
-    if failed is not None:
-        status = "solver_failure"
-        message = f"daqp (exit flag {out['failed_exitflag']}) and PIQP both failed at level {failed}"
-    return Solution(out["x"], out["violations"], out["ends"], out["worst"], status, failed, message, out["info"])
+def _solution(out: tuple) -> Solution:
+    """The Solution of the compiled solve's answer (native/cascade.cpp, Hierarchy::outputs)."""
+    x, violations, ends, worst, failed, exitflag, info = out
+    if failed is None:
+        return Solution(x, violations, ends, worst, "optimal", None, "", info)
+    return Solution(x, violations, ends, worst, "solver_failure", failed,
+                    f"daqp (exit flag {exitflag}) and PIQP both failed at level {failed}", info)
 
 
 def _interior_point(H: np.ndarray, A: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray | None:

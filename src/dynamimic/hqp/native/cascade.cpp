@@ -127,28 +127,42 @@ RowMat widened_rows(const double* a, int m, int k, int n, const bool* keep) {
     return out;
 }
 
+// lb then ub of the rows that the mask keeps, in one vector.
+Vec kept_bounds(const double* lb, const double* ub, int m, const bool* keep) {
+    const int kept = static_cast<int>(std::count(keep, keep + m, true));
+    Vec out(2 * kept);
+    for (int i = 0, j = 0; i < m; ++i)
+        if (keep[i]) {
+            out[j] = lb[i];
+            out[kept + j++] = ub[i];
+        }
+    return out;
+}
+
 // The rows lb <= A x <= ub of one level, or those of them that a mask keeps (WorkingSetSolver's screening).
 // A may have k < n columns (Python's Level: rows on the leading variables only); it is then widened.
+// Where neither is the case, A and the bounds are the caller's arrays, not copied (a hierarchy is made
+// anew at every screening round of every control step).
 struct Level {
-    Mask kept;        // the mask of the rows solved with (empty: all)
-    RowMat storage;   // those rows on all n variables, where the mask leaves some out or A is narrower
+    RowMat storage;   // the rows on all n variables, where the mask leaves some out or A is narrower
+    Vec bounds;       // the kept rows' lb then ub, where the mask leaves some out
     Eigen::Map<const RowMat> A;
-    Vec lb, ub;
+    Eigen::Map<const Vec> lb, ub;
     double damping;
     bool feasible;
     Mask eq;   // per row: lb == ub
     bool all_equality;
-    double abs_max;
+    double abs_max;   // the largest |A_ij| (equality levels only: their settled test; 0 for the others)
     std::pair<Eigen::Index, Eigen::Index> cols;   // nonzero_columns(A), which every product with Z takes
     int index;                   // in the hierarchy
-    std::vector<int> original;   // per row, its row in the level before screening
+    std::vector<int> original;   // per row, its row in the level before screening (empty: no mask)
 
-    Level(int index_, const double* a, int m, int k, int n, const Eigen::Ref<const Vec>& lb_, const Eigen::Ref<const Vec>& ub_,
-          double damping_, bool feasible_, const bool* keep)
-        : kept(keep ? Mask(keep, keep + m) : Mask()),
-          storage(keep || k < n ? widened_rows(a, m, k, n, keep) : RowMat()),
+    Level(int index_, const double* a, int m, int k, int n, const double* lb_, const double* ub_, double damping_,
+          bool feasible_, const bool* keep)
+        : storage(keep || k < n ? widened_rows(a, m, k, n, keep) : RowMat()),
+          bounds(keep ? kept_bounds(lb_, ub_, m, keep) : Vec()),
           A(keep || k < n ? storage.data() : a, keep || k < n ? storage.rows() : m, n),
-          lb(keep ? select(lb_, kept, true) : Vec(lb_)), ub(keep ? select(ub_, kept, true) : Vec(ub_)),
+          lb(keep ? bounds.data() : lb_, A.rows()), ub(keep ? bounds.data() + A.rows() : ub_, A.rows()),
           damping(damping_), feasible(feasible_), eq(A.rows()) {
         all_equality = true;
         for (int i = 0; i < rows(); ++i) {
@@ -158,14 +172,19 @@ struct Level {
         // (over A as given: the widened columns are zero)
         const Eigen::Map<const RowMat> given(a, m, k);
         abs_max = 0.0;
-        for (int i = 0; i < m; ++i)
-            if (k && (!keep || keep[i])) abs_max = std::max(abs_max, given.row(i).cwiseAbs().maxCoeff());
+        if (all_equality)
+            for (int i = 0; i < m; ++i)
+                if (k && (!keep || keep[i])) abs_max = std::max(abs_max, given.row(i).cwiseAbs().maxCoeff());
         cols = nonzero_columns(given, keep, n);
         index = index_;
-        for (int i = 0; i < m; ++i)
-            if (!keep || keep[i]) original.push_back(i);
+        if (keep)
+            for (int i = 0; i < m; ++i)
+                if (keep[i]) original.push_back(i);
     }
-    long tag(int row) const { return row_tag(index, original[row]); }
+    Level(Level&&) = default;
+    Level(const Level&) = delete;
+
+    long tag(int row) const { return row_tag(index, original.empty() ? row : original[row]); }
     int rows() const { return static_cast<int>(A.rows()); }
 
     Vec violation(const Vec& x) const {
@@ -1229,9 +1248,17 @@ using Array = py::array_t<double, py::array::c_style | py::array::forcecast>;
 // The arrays as given where they already are C-contiguous arrays of T, else converted. (The solves take
 // numpy arrays and convert here: pybind11's own conversion to array_t calls numpy's PyArray_FromAny even
 // on an array that needs none, ~2,000 instructions an array, and a solve of the control loop has ~30.)
+// (the first test: numpy's own float64 descriptor, which every float64 array numpy makes shares, and
+// C-contiguous; array_t's check_ compares the descriptors through numpy's API, ~0.2 µs an array)
 template <typename Converted>
-Converted converted(const py::array& a) {
-    if (Converted::check_(a)) return py::reinterpret_borrow<Converted>(a);
+Converted converted(py::object a) {
+    namespace d = py::detail;
+    static PyObject* const float64 = py::dtype::of<double>().release().ptr();   // (kept to the end)
+    const auto& api = d::npy_api::get();
+    if (api.PyArray_Check_(a.ptr()) && d::array_proxy(a.ptr())->descr == float64 &&
+        d::check_flags(a.ptr(), d::npy_api::NPY_ARRAY_C_CONTIGUOUS_))
+        return py::reinterpret_steal<Converted>(a.release());
+    if (Converted::check_(a)) return py::reinterpret_steal<Converted>(a.release());
     Converted out = Converted::ensure(a);
     if (!out) throw py::error_already_set();
     return out;
@@ -1287,8 +1314,8 @@ struct Hierarchy {
         out.reserve(size());
         for (size_t k = 0; k < size(); ++k) {
             const int m = rows(k);
-            out.emplace_back(static_cast<int>(k), m ? As[k].data() : nullptr, m, columns(k), n, Eigen::Map<const Vec>(lbs[k].data(), m),
-                             Eigen::Map<const Vec>(ubs[k].data(), m), dampings[k], feasibles[k], keeps[k]);
+            out.emplace_back(static_cast<int>(k), m ? As[k].data() : nullptr, m, columns(k), n, lbs[k].data(), ubs[k].data(),
+                             dampings[k], feasibles[k], keeps[k]);
         }
         return out;
     }
@@ -1300,8 +1327,10 @@ struct Hierarchy {
 
     // The answer, with the violation of every row (kept or not) at it, level after level in one array
     // (`ends`: where each level's rows end), and per level the largest (0 for none). `known` gives A x
-    // for the levels whose rows the screening has just evaluated at this x (empty: not known).
-    py::dict outputs(const Result& result, const std::vector<Vec>& known = {}) const {
+    // for the levels whose rows the screening has just evaluated at this x (empty: not known); `rounds`,
+    // where not 0, the screening's rounds. (x, violations, ends, worst, failed level or None, its daqp exit
+    // flag, info), what cascade._solution reads.
+    py::tuple outputs(const Result& result, const std::vector<Vec>& known = {}, int rounds = 0) const {
         std::vector<int> ends(size());
         std::vector<double> worst(size(), 0.0);
         int total = 0;
@@ -1315,27 +1344,25 @@ struct Hierarchy {
             w = (lb - Ax).cwiseMax(Ax - ub).cwiseMax(0.0);
             worst[k] = w.maxCoeff();
         }
-        py::dict out;
-        out["x"] = result.x;
-        out["violations"] = std::move(violations);
-        out["ends"] = std::move(ends);
-        out["worst"] = std::move(worst);
-        out["failed_level"] = result.failed_level < 0 ? py::object(py::none()) : py::int_(result.failed_level);
-        out["failed_exitflag"] = result.failed_exitflag;
-        py::dict info;   // Solution.info as it is
-        info["qp_solves"] = result.count.qp_solves;
-        info["qp_iterations"] = result.count.qp_iterations;
-        info["fallbacks"] = result.count.fallbacks;
-        info["least_distance"] = result.count.least_distance;
-        info["repaired"] = result.count.repaired;
-        info["least_norm"] = result.least_norm;
-        info["split"] = result.split;
-        out["info"] = info;
-        return out;
+        // Solution.info as it is; its keys made once (and kept to the end, as Hierarchy's attribute names)
+        static const py::handle keys[] = {py::str("qp_solves").release(), py::str("qp_iterations").release(),
+                                          py::str("fallbacks").release(), py::str("least_distance").release(),
+                                          py::str("repaired").release(), py::str("least_norm").release(),
+                                          py::str("split").release(), py::str("screening_rounds").release()};
+        const py::object values[] = {py::int_(result.count.qp_solves), py::int_(result.count.qp_iterations),
+                                     py::int_(result.count.fallbacks), py::int_(result.count.least_distance),
+                                     py::int_(result.count.repaired), py::bool_(result.least_norm),
+                                     py::int_(result.split), rounds ? py::object(py::int_(rounds)) : py::object()};
+        py::dict info;
+        for (size_t i = 0; i < std::size(keys); ++i)
+            if (values[i] && PyDict_SetItem(info.ptr(), keys[i].ptr(), values[i].ptr())) throw py::error_already_set();
+        return py::make_tuple(result.x, std::move(violations), std::move(ends), std::move(worst),
+                              result.failed_level < 0 ? py::object(py::none()) : py::int_(result.failed_level),
+                              result.failed_exitflag, std::move(info));
     }
 };
 
-py::dict solve_py(const py::sequence& levels, int n, bool fallback, py::object interior_point, int ldp_min_rows,
+py::tuple solve_py(const py::sequence& levels, int n, bool fallback, py::object interior_point, int ldp_min_rows,
                   std::vector<int> failing_levels, int daqp_fault) {
     const Hierarchy h(levels, n);
     h.check();
@@ -1351,7 +1378,7 @@ py::dict solve_py(const py::sequence& levels, int n, bool fallback, py::object i
 // max_rounds); where that fails, the full hierarchy with the PIQP fallback. `memory` then gets, per
 // screened level, the rows active at the answer (not after a failure); its warm starts start daqp (and
 // are forgotten first without `warm_start`). info["screening_rounds"] says how many rounds it took.
-py::dict screened_solve_py(const py::sequence& levels, int n, int max_rounds, py::object interior_point,
+py::tuple screened_solve_py(const py::sequence& levels, int n, int max_rounds, py::object interior_point,
                            int ldp_min_rows, std::vector<int> failing_levels, int daqp_fault, Screening& memory,
                            bool warm_start) {
     const Hierarchy h(levels, n);
@@ -1382,9 +1409,7 @@ py::dict screened_solve_py(const py::sequence& levels, int n, int max_rounds, py
             // infeasible on the screened ones (05_12 at 3.7 s).
             opt.fallback = true;
             result = solve(h.levels(std::vector<const bool*>(h.size(), nullptr)), n, opt);
-            py::dict out = h.outputs(result);
-            out["info"]["screening_rounds"] = rounds;
-            return out;
+            return h.outputs(result, {}, rounds);
         }
         bool added = false;
         for (size_t k = 0; k < h.size(); ++k) {
@@ -1413,9 +1438,7 @@ py::dict screened_solve_py(const py::sequence& levels, int n, int max_rounds, py
             active[i] = Ax <= lb[i] + tol || Ax >= ub[i] - tol;
         }
     }
-    py::dict out = h.outputs(result, values);
-    out["info"]["screening_rounds"] = rounds;
-    return out;
+    return h.outputs(result, values, rounds);
 }
 
 // daqp's C API from the extension module that `import daqp` loaded, and a check of the struct layout.
