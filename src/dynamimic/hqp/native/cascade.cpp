@@ -156,6 +156,7 @@ struct Level {
     std::pair<Eigen::Index, Eigen::Index> cols;   // nonzero_columns(A), which every product with Z takes
     int index;                   // in the hierarchy
     std::vector<int> original;   // per row, its row in the level before screening (empty: no mask)
+    bool masked;                 // screened: some of its rows left out
 
     Level(int index_, const double* a, int m, int k, int n, const double* lb_, const double* ub_, double damping_,
           bool feasible_, const bool* keep)
@@ -177,6 +178,7 @@ struct Level {
                 if (k && (!keep || keep[i])) abs_max = std::max(abs_max, given.row(i).cwiseAbs().maxCoeff());
         cols = nonzero_columns(given, keep, n);
         index = index_;
+        masked = keep != nullptr;
         if (keep)
             for (int i = 0; i < m; ++i)
                 if (keep[i]) original.push_back(i);
@@ -1120,14 +1122,36 @@ int split_column(const std::vector<Level>& levels, int n) {
     return static_cast<int>(split);
 }
 
-Result solve(const std::vector<Level>& levels, int n, const Options& opt) {
+// The subspace after the leading levels solved jointly (solve_jointly) in a screened solve's first round,
+// where its later rounds start: equality levels are never screened, so every round solves them alike (the
+// demo's first 4 s: 8 % of the solves are later rounds, and the joint solve is a third of a solve).
+// (Only where no level up to the last one solved jointly is screened: a level that the screening has cut
+// to its equality rows joins the run, and one cut to no rows is passed over; the next round gives them
+// rows that the run does not hold.)
+struct JointStart {
+    std::optional<Subspace> space;
+    int merged_until = -1, split = 0;
+};
+
+bool none_masked(const std::vector<Level>& levels, int until) {
+    for (int k = 0; k <= until && k < static_cast<int>(levels.size()); ++k)
+        if (levels[k].masked) return false;
+    return true;
+}
+
+Result solve(const std::vector<Level>& levels, int n, const Options& opt, JointStart* start = nullptr) {
     Result result;
     const long iterations = timing.iterations;
     result.split = split_column(levels, n);
     Subspace space(n, result.split);
     Counters& count = result.count;
     int merged_until = -1;
-    bool try_merge = true;
+    bool try_merge = true, touched = false;   // touched: a level has been solved or held
+    if (start && start->space && start->split == result.split && none_masked(levels, start->merged_until)) {
+        space = *start->space;
+        merged_until = start->merged_until;
+        try_merge = false;
+    }
     for (int k = 0; k < static_cast<int>(levels.size()); ++k) {
         const Level& level = levels[k];
         if (level.rows() == 0 || space.free() == 0 || k <= merged_until) continue;
@@ -1137,6 +1161,8 @@ Result solve(const std::vector<Level>& levels, int n, const Options& opt) {
         if (level.all_equality) {
             C = space.on_free(level);
             if (C.cwiseAbs().maxCoeff() <= RANK_TOL * std::max(1.0, level.abs_max)) continue;   // settled
+            const bool leading = !touched;
+            touched = true;
             // Only the leading run of equality levels is tried jointly (dynamics + contacts, always
             // compatible); task levels below usually conflict, and a failed try costs one QR.
             auto group = try_merge ? equality_run(levels, k) : std::vector<const Level*>{};
@@ -1146,6 +1172,8 @@ Result solve(const std::vector<Level>& levels, int n, const Options& opt) {
                 if (total <= space.free() && solve_jointly(space, group, n)) {
                     merged_until = k + static_cast<int>(group.size()) - 1;
                     try_merge = false;
+                    if (start && leading && none_masked(levels, merged_until))
+                        *start = JointStart{space, merged_until, result.split};
                     continue;
                 }
             }
@@ -1164,6 +1192,7 @@ Result solve(const std::vector<Level>& levels, int n, const Options& opt) {
                 continue;
             }
         } else {
+            touched = true;
             Vec w = level.violation(space.x0);
             if ((w.array() <= FEASIBILITY_TOL).all()) {
                 space.hold_and_fix(level, level.eq);
@@ -1395,6 +1424,7 @@ py::tuple screened_solve_py(const py::sequence& levels, int n, int max_rounds, p
     }
     Options opt{false, interior_point, ldp_min_rows, failing_levels, static_cast<DaqpFault>(daqp_fault), &memory.warm};
     Result result;
+    JointStart start;
     int rounds = 0;
     std::vector<Vec> values(h.size());
     while (true) {
@@ -1403,12 +1433,12 @@ py::tuple screened_solve_py(const py::sequence& levels, int n, int max_rounds, p
         for (size_t k = 0; k < h.size(); ++k)
             if (!keeps[k].empty() && std::find(keeps[k].begin(), keeps[k].end(), 0) != keeps[k].end())
                 masks[k] = reinterpret_cast<const bool*>(keeps[k].data());
-        result = solve(h.levels(masks), n, opt);
+        result = solve(h.levels(masks), n, opt, &start);
         if (result.failed_level >= 0) {
             // Without screening, and with the fallback: daqp often solves on all rows what it called
             // infeasible on the screened ones (05_12 at 3.7 s).
             opt.fallback = true;
-            result = solve(h.levels(std::vector<const bool*>(h.size(), nullptr)), n, opt);
+            result = solve(h.levels(std::vector<const bool*>(h.size(), nullptr)), n, opt, &start);
             return h.outputs(result, {}, rounds);
         }
         bool added = false;
