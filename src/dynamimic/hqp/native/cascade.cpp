@@ -1124,7 +1124,8 @@ int split_column(const std::vector<Level>& levels, int n) {
 
 // The subspace after the leading levels solved jointly (solve_jointly) in a screened solve's first round,
 // where its later rounds start: equality levels are never screened, so every round solves them alike (the
-// demo's first 4 s: 8 % of the solves are later rounds, and the joint solve is a third of a solve).
+// demo's first 4 s: 8 % of the solves are later rounds, 05_02's 17 %; the joint solve is a quarter of a
+// solve there, half of a standing one).
 // (Only where no level up to the last one solved jointly is screened: a level that the screening has cut
 // to its equality rows joins the run, and one cut to no rows is passed over; the next round gives them
 // rows that the run does not hold.)
@@ -1276,9 +1277,9 @@ using Array = py::array_t<double, py::array::c_style | py::array::forcecast>;
 
 // The arrays as given where they already are C-contiguous arrays of T, else converted. (The solves take
 // numpy arrays and convert here: pybind11's own conversion to array_t calls numpy's PyArray_FromAny even
-// on an array that needs none, ~2,000 instructions an array, and a solve of the control loop has ~30.)
-// (the first test: numpy's own float64 descriptor, which every float64 array numpy makes shares, and
-// C-contiguous; array_t's check_ compares the descriptors through numpy's API, ~0.2 µs an array)
+// on an array that needs none, ~2,000 instructions an array, and a solve of the control loop has ~30.
+// The first test looks for numpy's own float64 descriptor, which the float64 arrays that numpy makes
+// share; array_t's check_ compares descriptors through numpy's API.)
 template <typename Converted>
 Converted converted(py::object a) {
     namespace d = py::detail;
