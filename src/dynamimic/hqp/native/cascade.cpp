@@ -1277,18 +1277,10 @@ using Array = py::array_t<double, py::array::c_style | py::array::forcecast>;
 
 // The arrays as given where they already are C-contiguous arrays of T, else converted. (The solves take
 // numpy arrays and convert here: pybind11's own conversion to array_t calls numpy's PyArray_FromAny even
-// on an array that needs none, ~2,000 instructions an array, and a solve of the control loop has ~30.
-// The first test looks for numpy's own float64 descriptor, which the float64 arrays that numpy makes
-// share; array_t's check_ compares descriptors through numpy's API.)
+// on an array that needs none, ~2,000 instructions an array, and a solve of the control loop has ~30.)
 template <typename Converted>
-Converted converted(py::object a) {
-    namespace d = py::detail;
-    static PyObject* const float64 = py::dtype::of<double>().release().ptr();   // (kept to the end)
-    const auto& api = d::npy_api::get();
-    if (api.PyArray_Check_(a.ptr()) && d::array_proxy(a.ptr())->descr == float64 &&
-        d::check_flags(a.ptr(), d::npy_api::NPY_ARRAY_C_CONTIGUOUS_))
-        return py::reinterpret_steal<Converted>(a.release());
-    if (Converted::check_(a)) return py::reinterpret_steal<Converted>(a.release());
+Converted converted(const py::array& a) {
+    if (Converted::check_(a)) return py::reinterpret_borrow<Converted>(a);
     Converted out = Converted::ensure(a);
     if (!out) throw py::error_already_set();
     return out;
