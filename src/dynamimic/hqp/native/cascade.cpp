@@ -151,12 +151,12 @@ struct Level {
     double damping;
     bool feasible;
     Mask eq;   // per row: lb == ub
+    bool masked;   // screened: some of its rows left out
     bool all_equality;
     double abs_max;   // the largest |A_ij| (equality levels only: their settled test; 0 for the others)
     std::pair<Eigen::Index, Eigen::Index> cols;   // nonzero_columns(A), which every product with Z takes
     int index;                   // in the hierarchy
     std::vector<int> original;   // per row, its row in the level before screening (empty: no mask)
-    bool masked;                 // screened: some of its rows left out
 
     Level(int index_, const double* a, int m, int k, int n, const double* lb_, const double* ub_, double damping_,
           bool feasible_, const bool* keep)
@@ -164,7 +164,7 @@ struct Level {
           bounds(keep ? kept_bounds(lb_, ub_, m, keep) : Vec()),
           A(keep || k < n ? storage.data() : a, keep || k < n ? storage.rows() : m, n),
           lb(keep ? bounds.data() : lb_, A.rows()), ub(keep ? bounds.data() + A.rows() : ub_, A.rows()),
-          damping(damping_), feasible(feasible_), eq(A.rows()) {
+          damping(damping_), feasible(feasible_), eq(A.rows()), masked(keep != nullptr) {
         all_equality = true;
         for (int i = 0; i < rows(); ++i) {
             eq[i] = lb[i] == ub[i];
@@ -178,7 +178,6 @@ struct Level {
                 if (k && (!keep || keep[i])) abs_max = std::max(abs_max, given.row(i).cwiseAbs().maxCoeff());
         cols = nonzero_columns(given, keep, n);
         index = index_;
-        masked = keep != nullptr;
         if (keep)
             for (int i = 0; i < m; ++i)
                 if (keep[i]) original.push_back(i);
@@ -1128,7 +1127,8 @@ int split_column(const std::vector<Level>& levels, int n) {
 // solve there, half of a standing one).
 // (Only where no level up to the last one solved jointly is screened: a level that the screening has cut
 // to its equality rows joins the run, and one cut to no rows is passed over; the next round gives them
-// rows that the run does not hold.)
+// rows that the run does not hold. A level unscreened in one round stays so in the later ones: the
+// rounds only add rows back.)
 struct JointStart {
     std::optional<Subspace> space;
     int merged_until = -1, split = 0;
@@ -1148,7 +1148,7 @@ Result solve(const std::vector<Level>& levels, int n, const Options& opt, JointS
     Counters& count = result.count;
     int merged_until = -1;
     bool try_merge = true, touched = false;   // touched: a level has been solved or held
-    if (start && start->space && start->split == result.split && none_masked(levels, start->merged_until)) {
+    if (start && start->space && start->split == result.split) {
         space = *start->space;
         merged_until = start->merged_until;
         try_merge = false;
