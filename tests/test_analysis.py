@@ -51,3 +51,37 @@ def test_fit_amplitude_recovers_amplitude_and_phase():
 def test_scalogram_refuses_nan():
     with pytest.raises(ValueError, match="finite"):
         scalogram(np.array([0.0, np.nan] * 10), 100.0)
+
+
+def _sole(centre, yaw, half=(0.1, 0.06)):
+    """The 4 corners (x-y) of a rectangular sole."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    corners = np.array([[1, 1], [1, -1], [-1, -1], [-1, 1]]) * half
+    return corners @ np.array([[c, s], [-s, c]]) + centre
+
+
+def test_support_margins_match_qhull_on_random_supports():
+    """The vectorised margins (metrics.json's min_zmp_margin_m, the ZMP intervals) against Qhull's hull
+    (support_margin): double supports whose soles lie side by side (collinear edges), apart, turned,
+    single supports (the other sole masked), points inside and outside."""
+    from dynamimic.analysis.metrics import support_margin, support_margins
+
+    rng = np.random.default_rng(7)
+    T = 400
+    vertices = np.empty((T, 8, 2))
+    valid = np.ones((T, 8), dtype=bool)
+    for k in range(T):
+        side_by_side = k % 4 == 0   # the same yaw, level: the front and back edges on one line each
+        yaw = 0.0 if side_by_side else rng.uniform(-0.6, 0.6)
+        vertices[k, :4] = _sole([0.0, 0.1], yaw)
+        vertices[k, 4:] = _sole([0.0, -0.1] if side_by_side else rng.uniform(-0.3, 0.3, 2) + [0.0, -0.2],
+                                yaw if side_by_side else rng.uniform(-0.6, 0.6))
+        if k % 5 == 1:
+            valid[k, rng.integers(2) * 4:][:4] = False   # single support
+    points = rng.uniform(-0.4, 0.4, (T, 2))
+    got = support_margins(points, vertices, valid)
+    expected = np.array([support_margin(points[k], vertices[k][valid[k]]) for k in range(T)])
+    assert (expected > 0).sum() > 40 and (expected < 0).sum() > 40   # both sides of the edge tried
+    assert np.abs(got - expected).max() < 1e-12
+    # fewer than two distinct vertices make no support
+    assert np.isnan(support_margins(np.zeros((1, 2)), np.ones((1, 3, 2)), np.ones((1, 3), dtype=bool))).all()

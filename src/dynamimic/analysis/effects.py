@@ -11,7 +11,7 @@ import pinocchio as pin
 from scipy.signal import find_peaks
 
 from ..control.edits import AXES
-from .wavelet import fit_amplitude, oscillation_windows
+from .wavelet import Oscillation, fit_amplitude, oscillation_windows
 from .zmp import foot_margins
 
 PD_FILTER_RATIO = 0.8   # a joint keeping less than 80 % of its oscillation amplitude was filtered
@@ -89,16 +89,22 @@ def slide_effect(robot, motion, edit: dict) -> dict:
             "min_zmp_margin_in_support_foot_m": float(margins.min())}
 
 
-def pd_filtering(robot, reference, baseline, fs: float) -> list[dict]:
-    """Joints whose oscillations (found in q*, see wavelet.oscillation_windows) the posture-only motion
-    kept less than PD_FILTER_RATIO of, each with the edit that restores it: an operational task on the
-    joint's child link, a sinusoid on its most oscillating axis with the amplitude that was lost."""
+def reference_oscillations(robot, ref) -> dict[str, list[Oscillation]]:
+    """Every actuated joint's oscillation windows in q* (wavelet.oscillation_windows; empty lists kept),
+    found once for a run's figures: its metrics' analysis and pd_filtering both read them."""
+    return {name: oscillation_windows(ref.q[:, robot.joint_q_index(name)], ref.fs) for name in robot.actuated_joint_names}
+
+
+def pd_filtering(robot, reference, baseline, oscillations: dict[str, list[Oscillation]]) -> list[dict]:
+    """Joints whose oscillations (in q*: reference_oscillations) the posture-only motion kept less than
+    PD_FILTER_RATIO of, each with the edit that restores it: an operational task on the joint's child
+    link, a sinusoid on its most oscillating axis with the amplitude that was lost."""
     ref = reference.reference
     rows = []
     t_ref = ref.t
-    for name in robot.actuated_joint_names:
+    for name, found in oscillations.items():
         qi = robot.joint_q_index(name)
-        for osc in oscillation_windows(ref.q[:, qi], fs):
+        for osc in found:
             cols = (baseline.t >= osc.start) & (baseline.t <= osc.end)
             if cols.sum() < 10:
                 continue

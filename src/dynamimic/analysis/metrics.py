@@ -15,46 +15,58 @@ from ..control.loop import phase_schedules
 from ..robot.model import RobotModel
 
 
-def dynamics_residuals(motion, robot: RobotModel) -> np.ndarray:
+def dynamics_residuals(motion, robot: RobotModel, rotations: np.ndarray | None = None) -> np.ndarray:
     """Per step, max |rnea(q, v, a, f_ext) − (0, τ)| in N·m (N on the free flyer's linear rows).
 
     Each vertex force, rotated into its sole's parent joint frame, acts at the vertex's (constant)
-    position in that frame: f_ext of that joint is (Σ f, Σ p × f) there."""
+    position in that frame: f_ext of that joint is (Σ f, Σ p × f) there. `rotations`: the parent
+    joints' (parent_placements), where already computed."""
     model = robot.model
     data = model.createData()
     parents, local_vertices = _vertices_on_parents(motion, robot)
+    if rotations is None:
+        rotations = parent_placements(motion, robot)[0]
+    # the wrenches of every step at once, world -> joint frame (f @ R: Rᵀ f per vertex), summed per joint
+    f = np.einsum("tcvi,tcij->tcvj", motion.f_vertices, rotations) * motion.contact_active[:, :, None, None]
+    moments = np.cross(np.asarray(local_vertices)[None], f).sum(axis=2)
+    joints = sorted(set(parents))
+    wrenches = np.zeros((len(motion.t), len(joints), 6))
+    for j, parent in enumerate(parents):
+        wrenches[:, joints.index(parent)] += np.concatenate([f[:, j].sum(axis=1), moments[:, j]], axis=1)
     fext = pin.StdVec_Force()
     for _ in range(model.njoints):
         fext.append(pin.Force.Zero())
-    out = np.empty(len(motion.t))
+    tau = np.empty((len(motion.t), model.nv))
     for k in range(len(motion.t)):
-        q = motion.q[k]
-        pin.forwardKinematics(model, data, q)
-        for parent in parents:
-            fext[parent] = pin.Force.Zero()
-        for j, parent in enumerate(parents):
-            if motion.contact_active[k, j]:
-                f = motion.f_vertices[k, j] @ data.oMi[parent].rotation   # world -> joint frame
-                p = local_vertices[j]
-                moment = (p[:, [1, 2, 0]] * f[:, [2, 0, 1]] - p[:, [2, 0, 1]] * f[:, [1, 2, 0]]).sum(axis=0)
-                fext[parent] = fext[parent] + pin.Force(f.sum(axis=0), moment)
-        tau = pin.rnea(model, data, q, motion.v[k], motion.a[k], fext)
-        out[k] = max(np.abs(tau[:6]).max(), np.abs(tau[6:] - motion.tau[k]).max())
-    return out
+        for i, joint in enumerate(joints):
+            fext[joint] = pin.Force(wrenches[k, i])
+        tau[k] = pin.rnea(model, data, motion.q[k], motion.v[k], motion.a[k], fext)
+    return np.maximum(np.abs(tau[:, :6]).max(axis=1), np.abs(tau[:, 6:] - motion.tau).max(axis=1))
 
 
-def vertex_positions(motion, robot: RobotModel) -> np.ndarray:
-    """(T, C, np, 3) world positions of the contact vertices."""
+def parent_placements(motion, robot: RobotModel) -> tuple[np.ndarray, np.ndarray]:
+    """(T, C, 3, 3) rotations and (T, C, 3) positions, world, of each contact's sole parent joint: one
+    forward kinematics a step (vertex_positions and dynamics_residuals both need them)."""
     model = robot.model
     data = model.createData()
-    parents, local_vertices = _vertices_on_parents(motion, robot)
-    out = np.empty(motion.f_vertices.shape)
+    parents, _ = _vertices_on_parents(motion, robot)
+    rotations = np.empty((len(motion.t), len(parents), 3, 3))
+    positions = np.empty((len(motion.t), len(parents), 3))
     for k in range(len(motion.t)):
         pin.forwardKinematics(model, data, motion.q[k])
         for j, parent in enumerate(parents):
             M = data.oMi[parent]
-            out[k, j] = local_vertices[j] @ M.rotation.T + M.translation
-    return out
+            rotations[k, j] = M.rotation
+            positions[k, j] = M.translation
+    return rotations, positions
+
+
+def vertex_positions(motion, robot: RobotModel, placements: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """(T, C, np, 3) world positions of the contact vertices (`placements`: parent_placements' answer,
+    where already computed)."""
+    rotations, positions = parent_placements(motion, robot) if placements is None else placements
+    _, local_vertices = _vertices_on_parents(motion, robot)
+    return np.einsum("tcij,cvj->tcvi", rotations, np.asarray(local_vertices)) + positions[:, :, None]
 
 
 def _vertices_on_parents(motion, robot: RobotModel) -> tuple[list[int], list[np.ndarray]]:
@@ -71,6 +83,37 @@ def support_margin(point_xy: np.ndarray, vertices_xy: np.ndarray) -> float:
     hull = ConvexHull(vertices_xy)
     # hull.equations: n·x + c <= 0 inside, n unit; the margin is the smallest distance to an edge line
     return float(-np.max(hull.equations[:, :2] @ point_xy + hull.equations[:, 2]))
+
+
+# m: a vertex this close to the outer side of a line through two others still counts as on its inner
+# side (round-off on collinear edges: two soles side by side share their front and back lines)
+_ON_LINE = 1e-12
+
+
+def support_margins(points_xy: np.ndarray, vertices_xy: np.ndarray, valid: np.ndarray, chunk: int = 2048) -> np.ndarray:
+    """support_margin of each instant at once: points (T, 2), vertices (T, V, 2), of which those `valid`
+    (T, V) make the support (NaN where fewer than two distinct ones do). A run has one hull a step,
+    and Qhull took ~150 µs for each (1.5 s of a 10 s motion's metrics).
+
+    The hull's edge lines are the lines through two vertices with every vertex on their inner side
+    (left of a → b: counter-clockwise), so the margin is the smallest signed distance from the point to
+    such a line, positive on the inner side: support_margin's −max(n·x + c) over the same lines."""
+    T, V = valid.shape
+    a_idx, b_idx = np.nonzero(~np.eye(V, dtype=bool))   # every ordered pair of vertices
+    out = np.empty(T)
+    for s in range(0, T, chunk):
+        P, ok, x = vertices_xy[s:s + chunk], valid[s:s + chunk], points_xy[s:s + chunk]
+        a, d = P[:, a_idx], P[:, b_idx] - P[:, a_idx]   # (t, E, 2)
+        length = np.hypot(d[..., 0], d[..., 1])
+        rel = P[:, None] - a[:, :, None]   # (t, E, V, 2): each vertex from a
+        side = d[..., None, 0] * rel[..., 1] - d[..., None, 1] * rel[..., 0]   # |d| × distance, left > 0
+        edge = (ok[:, a_idx] & ok[:, b_idx] & (length > 0)
+                & np.all((side >= -_ON_LINE * length[..., None]) | ~ok[:, None], axis=2))
+        to_point = x[:, None] - a
+        distance = (d[..., 0] * to_point[..., 1] - d[..., 1] * to_point[..., 0]) / np.where(edge, length, 1.0)
+        margin = np.where(edge, distance, np.inf).min(axis=1)
+        out[s:s + chunk] = np.where(edge.any(axis=1), margin, np.nan)
+    return out
 
 
 def phase_drift(points: np.ndarray, active: np.ndarray) -> float:
@@ -116,14 +159,14 @@ def dynamics_metrics(motion, robot: RobotModel, reference=None, step_times: np.n
                      dt: float | None = None) -> dict:
     """The `dynamics` object of metrics.json (see the README for each field)."""
     dt = float(motion.t[1] - motion.t[0]) if dt is None else dt
-    positions = vertex_positions(motion, robot)
-    residuals = dynamics_residuals(motion, robot)
+    placements = parent_placements(motion, robot)
+    positions = vertex_positions(motion, robot, placements)
+    residuals = dynamics_residuals(motion, robot, placements[0])
     active = motion.contact_active
     fz = motion.f_vertices[..., 2]
-    margins = []
-    for k in range(len(motion.t)):
-        if active[k].any():
-            margins.append(support_margin(motion.zmp[k, :2], positions[k][active[k]].reshape(-1, 3)[:, :2]))
+    T, C, nvtx = fz.shape
+    margins = support_margins(motion.zmp[:, :2], positions[..., :2].reshape(T, C * nvtx, 2),
+                              np.repeat(active, nvtx, axis=1))[active.any(axis=1)]
     out = {
         "steps": int(len(motion.t)),
         "dt": dt,
@@ -132,7 +175,7 @@ def dynamics_metrics(motion, robot: RobotModel, reference=None, step_times: np.n
         "max_friction_violation_n": float(np.max(np.abs(motion.f_vertices[..., :2]) - robot.friction * fz[..., None],
                                                  where=active[..., None, None], initial=-np.inf)) if active.any() else None,
         "max_contact_drift_m": phase_drift(positions.mean(axis=2), active),
-        "min_zmp_margin_m": float(min(margins)) if margins else None,
+        "min_zmp_margin_m": float(margins.min()) if margins.size else None,
         "hqp_failures": int(motion.hqp_failures),
         "contact_fraction": {f: float(active[:, j].mean()) for j, f in enumerate(motion.contact_frames)},
         "max_torque_ratio": float(np.abs(motion.tau / np.where(robot.model.effortLimit[6:] > 0,

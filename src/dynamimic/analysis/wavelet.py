@@ -58,7 +58,7 @@ def scalogram(signal: np.ndarray, fs: float, band_hz=BAND_HZ, n_scales: int = 16
         raise ValueError("scalogram: expected a finite 1-D signal of at least 8 samples")
     f_lo, f_hi = band_hz
     scales = np.geomspace(fs * CENTER_FREQUENCY / f_hi, fs * CENTER_FREQUENCY / f_lo, n_scales)
-    coefs, _ = pywt.cwt(signal - signal.mean(), scales, WAVELET, sampling_period=1.0 / fs)
+    coefs, _ = pywt.cwt(signal - signal.mean(), scales, WAVELET, sampling_period=1.0 / fs, method="fft")
     return Scalogram(np.arange(len(signal)) / fs, scales, fs * CENTER_FREQUENCY / scales,
                      np.abs(coefs) * np.sqrt(scales)[:, None], fs)
 

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .metrics import support_margin, vertex_positions
+from .metrics import support_margins, vertex_positions
 
 
 @dataclass(frozen=True)
@@ -25,10 +25,10 @@ def foot_margins(motion, robot) -> np.ndarray:
     """(T, C): distance of the ZMP to each sole's polygon edge (positive inside; -inf while off)."""
     points = vertex_positions(motion, robot)
     out = np.full(motion.contact_active.shape, -np.inf)
-    for k in range(len(motion.t)):
-        for j in range(len(motion.contact_frames)):
-            if motion.contact_active[k, j]:
-                out[k, j] = support_margin(motion.zmp[k, :2], points[k, j, :, :2])
+    for j in range(len(motion.contact_frames)):
+        on = motion.contact_active[:, j]
+        sole = points[on, j, :, :2]
+        out[on, j] = support_margins(motion.zmp[on, :2], sole, np.ones(sole.shape[:2], dtype=bool))
     return out
 
 

@@ -100,10 +100,12 @@ def replay(sim: SimulatedRobot, t: np.ndarray, q_target: np.ndarray, v_target: n
 def _fall(sim: SimulatedRobot, data: mujoco.MjData, base_z0: float, allowed: set[int]) -> str | None:
     if data.xpos[sim.base_body][2] < FALL_HEIGHT_RATIO * base_z0:
         return f"base below {FALL_HEIGHT_RATIO:.0%} of its starting height"
-    for i in range(data.ncon):
-        pair = data.contact[i].geom
-        if sim.floor_geom in pair:
-            other = int(pair[0] if pair[1] == sim.floor_geom else pair[1])
+    if data.ncon == 0:
+        return None
+    # (every contact's geom pair in one array: a contact at a time cost ~10 µs of each simulated step)
+    for a, b in data.contact.geom.tolist():
+        if sim.floor_geom in (a, b):
+            other = b if a == sim.floor_geom else a
             if other not in allowed:
                 return f"{sim.model.body(sim.model.geom_bodyid[other]).name} touched the floor"
     return None

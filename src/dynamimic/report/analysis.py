@@ -4,8 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..analysis.effects import pd_filtering
-from ..analysis.wavelet import oscillation_windows
+from ..analysis.effects import pd_filtering, reference_oscillations
 from ..analysis.zmp import single_foot_intervals
 from ..control import ReferenceTrajectory
 from ..control.loop import Motion
@@ -28,13 +27,10 @@ def analyze_folder(folder: Path, joints: list[str] | None, robot_name: str | Non
     for joint in joints or []:
         if joint not in robot.actuated_joint_names:
             raise InputError(f"--joint {joint}", f"not a joint of {robot.name}")
-    oscillations = {}
-    for name in robot.actuated_joint_names:
-        found = oscillation_windows(ref.q[:, robot.joint_q_index(name)], ref.fs)
-        if found:
-            oscillations[name] = [o.__dict__ for o in found]
+    found = reference_oscillations(robot, ref)
+    oscillations = {name: [o.__dict__ for o in windows] for name, windows in found.items() if windows}
     result = {"motion": str(motion_path), "oscillations": oscillations,
-              "pd_filtering": pd_filtering(robot, reference, motion, ref.fs),
+              "pd_filtering": pd_filtering(robot, reference, motion, found),
               "single_foot_zmp": [i.__dict__ for i in single_foot_intervals(motion, robot)]}
     plots = folder / "plots"
     plots.mkdir(exist_ok=True)

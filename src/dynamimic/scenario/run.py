@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ..analysis import dynamics_metrics
-from ..analysis.effects import frame_series, operational_effect, pd_filtering, slide_effect
+from ..analysis.effects import frame_series, operational_effect, pd_filtering, reference_oscillations, slide_effect
 from ..analysis.wavelet import fit_amplitude, oscillation_windows, salient_scale, scalogram
 from ..analysis.zmp import single_foot_intervals
 from ..control import DynamicsOptions, ReferenceTrajectory
@@ -217,14 +217,12 @@ def measure(run: ScenarioRun, dt: float) -> dict:
                   else operational_effect(robot, run.reference, baseline, motion, edit))
         effects.append({**edit, "effect": effect})
     metrics["edits"] = effects
-    ref = run.reference.reference
+    oscillations = reference_oscillations(robot, run.reference.reference)
     metrics["analysis"] = {
-        "oscillations": {name: [o.__dict__ for o in oscillation_windows(ref.q[:, robot.joint_q_index(name)], ref.fs)]
-                         for name in robot.actuated_joint_names},
-        "pd_filtering": pd_filtering(robot, run.reference, baseline, ref.fs),
+        "oscillations": {name: [o.__dict__ for o in found] for name, found in oscillations.items() if found},
+        "pd_filtering": pd_filtering(robot, run.reference, baseline, oscillations),
         "single_foot_zmp": [i.__dict__ for i in single_foot_intervals(baseline, robot)],
     }
-    metrics["analysis"]["oscillations"] = {k: v for k, v in metrics["analysis"]["oscillations"].items() if v}
     run.metrics = metrics
     return metrics
 
