@@ -41,6 +41,7 @@ constexpr double FEASIBILITY_TOL = 1e-9;
 constexpr double VIOLATED_TOL = 1e-6;
 constexpr double ACTIVE_TOL = 1e-7;   // screening: a row within this (relative) of a bound is kept next time
 constexpr double RANK_TOL = 1e-9;     // the pivoted R's diagonal above this · max(1, |R_00|)
+constexpr double INDEPENDENT_TOL = 1e-6;   // DampedLeastSquares::independent_columns: σ_min over max(1, ‖C‖_F)
 constexpr double EPS_Z = 1e-8;        // the QPs' proximal term ε‖z‖² (slacks have unit weight)
 constexpr double EPS_LADDER[] = {EPS_Z, 1e-6, 1e-4};   // retried on a solver failure
 // (ε, daqp's primal tolerance) for the slack QP of a level: the ε ladder, then a looser tolerance inside
@@ -454,6 +455,12 @@ class Nullspace {
         const double floor = k_ ? RANK_TOL * std::max(1.0, d[0]) : 0.0;
         for (int i = 0; i < k_; ++i) rank_ += d[i] > floor;
     }
+    // The nullspace of a C whose `live` leading columns are known independent (DampedLeastSquares::
+    // independent_columns): only the passing columns are left, and no QR is made (least_squares and
+    // from_row_space, which need it, are not to be called).
+    struct Independent {};
+    Nullspace(const Mat& C, int live, Independent)
+        : r_(static_cast<int>(C.cols())), live_(live), k_(live), rank_(live) {}
     int rank() const { return rank_; }
     int rows() const { return static_cast<int>(qr_.cols()); }
     int passing() const { return r_ - live_; }   // the trailing columns that pass through N
@@ -822,7 +829,8 @@ class DampedLeastSquares {
     DampedLeastSquares(const Mat& C, const Vec& d, double mu) : live_(live_columns(C)), root_mu_(std::sqrt(mu)) {
         Timed timed(timing.factorisations);
         const auto Ca = C.leftCols(live_);
-        Mat H = Ca.transpose() * Ca;
+        const Mat G = Ca.transpose() * Ca;
+        Mat H = G;
         H.diagonal().array() += mu;
         llt_.compute(H);
         ok = llt_.info() == Eigen::Success;
@@ -830,9 +838,15 @@ class DampedLeastSquares {
             z_star = Vec::Zero(C.cols());
             z_star.head(live_) = llt_.solve(Ca.transpose() * d);
         }
+        independent_columns = ok && Ca.rows() >= live_ && independent(G, Ca.norm());
     }
     bool ok;
     Vec z_star;
+    // C's live columns are independent, with a margin that Nullspace's pivoted QR would see too: the
+    // level then fixes every live direction, and its nullspace needs no QR (Nullspace::Independent; the
+    // demo's and a standing robot's 32-row posture level on 23 live directions: a third of its solve).
+    bool independent_columns = false;
+    int live() const { return live_; }
 
     RowMat right_solve(const RowMat& X) const {   // X R⁻¹
         RowMat out(X.rows(), X.cols());
@@ -854,6 +868,16 @@ class DampedLeastSquares {
     }
 
   private:
+    // σ_min(C_a) > INDEPENDENT_TOL · max(1, ‖C_a‖_F), from G = C_aᵀC_a = L Lᵀ: σ_min(C_a) = σ_min(L) ≥
+    // 1/‖L⁻¹‖_F. The QR's rank test keeps |R_ii| > RANK_TOL · max(1, |R_00|), and |R_ii| ≥ σ_min, |R_00|
+    // ≤ ‖C_a‖_F: this margin (1e3 over RANK_TOL) also covers the round-off of forming and factoring G
+    // (~n ε ‖G‖, against σ_min² ≥ 1e-12 ‖G‖ here).
+    static bool independent(const Mat& G, double norm) {
+        Eigen::LLT<Mat> llt(G);
+        if (llt.info() != Eigen::Success) return false;
+        const Mat L_inv = llt.matrixL().solve(Mat::Identity(G.rows(), G.cols()));
+        return 1.0 / L_inv.norm() > INDEPENDENT_TOL * std::max(1.0, norm);
+    }
     int live_;
     double root_mu_;
     Eigen::LLT<Mat> llt_;
@@ -1179,12 +1203,15 @@ Result solve(const std::vector<Level>& levels, int n, const Options& opt, JointS
                 }
             }
             try_merge = false;
-            nullspace.emplace(C);
             // A least_distance_level's least-squares answer from the normal equations that its QP starts
             // from: the demo's posture level needs that QP at 94 % of the steps, and the QR least squares
             // cost as much as the Cholesky (17 µs against 16).
             const Vec d = level.lb - level.A * space.x0;
             if (least_distance_level(level, opt)) unconstrained.emplace(C, d, level.damping * level.damping);
+            if (unconstrained && unconstrained->independent_columns)
+                nullspace.emplace(C, unconstrained->live(), Nullspace::Independent{});
+            else
+                nullspace.emplace(C);
             Vec x_try = space.point(unconstrained && unconstrained->ok ? unconstrained->z_star
                                                                        : nullspace->least_squares(d, level.damping));
             if (space.held_satisfied(x_try)) {
