@@ -346,6 +346,29 @@ def test_damped_level_is_damped_least_squares_in_the_free_space():
     assert np.linalg.norm(sol.x) < 0.1 * np.linalg.norm(exact.x)   # the near-singular direction is not bought
 
 
+def test_a_many_row_damped_level_fixes_the_directions_its_rows_span_and_no_more():
+    """A damped level of many rows (a posture: LDP_MIN_ROWS or more) fixes every free direction where its
+    rows are independent there (its nullspace then made without a QR, from its normal equations), and
+    where they are dependent only the directions they span: the level below moves in the others."""
+    rng = np.random.default_rng(3)
+    n, lam = 12, 0.03
+    top = Level.equality(rng.normal(size=(2, n)), rng.normal(size=2), "top")
+    below = Level.equality(np.eye(n), rng.normal(size=n), "below")
+    x_top = np.linalg.lstsq(top.A, top.lb, rcond=None)[0]
+    Z = np.linalg.svd(top.A)[2][2:].T   # the 10 free directions
+    for rank in (10, 6):   # 16 rows independent on the free directions, then spanning 6 of them
+        A = rng.normal(size=(16, rank)) @ rng.normal(size=(rank, n))
+        b = rng.normal(size=16)
+        sol = solve([top, Level.equality(A, b, "many", damping=lam), below], n)
+        C = A @ Z
+        x_mid = x_top + Z @ np.linalg.solve(C.T @ C + lam**2 * np.eye(10), C.T @ (b - A @ x_top))
+        left = Z @ np.linalg.svd(C)[2][rank:].T   # what the level leaves free
+        expected = x_mid + left @ np.linalg.lstsq(left, below.lb - x_mid, rcond=None)[0] if rank < 10 else x_mid
+        assert np.abs(sol.x - expected).max() < 1e-9, rank
+        assert np.abs(A @ sol.x - A @ x_mid).max() < 1e-9
+    assert np.abs(sol.x - x_mid).max() > 0.1   # the dependent level left the one below room to move
+
+
 def test_a_many_row_damped_level_under_held_rows_is_the_damped_qp(monkeypatch):
     """A damped equality level of many rows (a posture) whose damped least-squares answer breaks a held
     row: the cascade solves min ‖A x − b‖² + λ²‖x‖² over the held rows (x0 = 0, where the satisfied top
