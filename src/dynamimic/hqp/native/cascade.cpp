@@ -111,6 +111,24 @@ std::pair<Eigen::Index, Eigen::Index> nonzero_columns(const Eigen::Ref<const Row
     return {first, std::max(first, end)};
 }
 
+// Per row of A, the column of its only non-zero entry, where every row is a unit row (1 there, 0
+// elsewhere: the rows select variables, as a posture's and the rest level's do); else empty.
+std::vector<int> unit_columns(const Eigen::Map<const RowMat>& A) {
+    std::vector<int> out(A.rows());
+    for (Eigen::Index i = 0; i < A.rows(); ++i) {
+        int col = -1;
+        for (Eigen::Index j = 0; j < A.cols(); ++j) {
+            const double a = A(i, j);
+            if (a == 0.0) continue;
+            if (a != 1.0 || col >= 0) return {};
+            col = static_cast<int>(j);
+        }
+        if (col < 0) return {};
+        out[i] = col;
+    }
+    return out;
+}
+
 // A row's tag, for warm starts (see daqp_solve): its level and its row there before screening.
 constexpr long NO_TAG = -1;
 long row_tag(int level, int row) { return (static_cast<long>(level) << 20) | row; }
@@ -156,6 +174,7 @@ struct Level {
     bool all_equality;
     double abs_max;   // the largest |A_ij| (equality levels only: their settled test; 0 for the others)
     std::pair<Eigen::Index, Eigen::Index> cols;   // nonzero_columns(A), which every product with Z takes
+    std::vector<int> unit;       // equality levels: unit_columns(A), where A Z is then rows of Z (Subspace::on_free)
     int index;                   // in the hierarchy
     std::vector<int> original;   // per row, its row in the level before screening (empty: no mask)
 
@@ -178,6 +197,7 @@ struct Level {
             for (int i = 0; i < m; ++i)
                 if (k && (!keep || keep[i])) abs_max = std::max(abs_max, given.row(i).cwiseAbs().maxCoeff());
         cols = nonzero_columns(given, keep, n);
+        if (all_equality && !keep) unit = unit_columns(given);
         index = index_;
         if (keep)
             for (int i = 0; i < m; ++i)
@@ -626,7 +646,22 @@ class Subspace {
     // product skips the rows of Z that zeros would multiply; the same terms, their round-off summed in
     // another order: 05_02's captured answers moved by 1e-9 relative, the solves took 5 % less)
     Mat on_free(const Eigen::Ref<const RowMat>& A) const { return on_free(A, identity_ ? std::pair<Eigen::Index, Eigen::Index>{} : nonzero_columns(A)); }
-    Mat on_free(const Level& level) const { return on_free(level.A, level.cols); }
+    Mat on_free(const Level& level) const {
+        return level.unit.empty() || identity_ ? on_free(level.A, level.cols) : rows_of_Z(level.unit, level.cols);
+    }
+    // A Z for rows that select variables (Level::unit): rows of Z, the product's own terms (1 · z plus
+    // zeros: exact) without the product (a posture's 32 rows: 5.6 µs of a standing step).
+    Mat rows_of_Z(const std::vector<int>& unit, std::pair<Eigen::Index, Eigen::Index> cols) const {
+        const Eigen::Index m = static_cast<Eigen::Index>(unit.size());
+        if (split() && cols.second <= split_at_) {   // zero on the split's last columns, as on_free has it
+            Mat C = Mat::Zero(m, Z_.cols());
+            for (Eigen::Index i = 0; i < m; ++i) C.row(i).head(active_) = Z_.row(unit[i]).head(active_);
+            return C;
+        }
+        Mat C(m, Z_.cols());
+        for (Eigen::Index i = 0; i < m; ++i) C.row(i) = Z_.row(unit[i]);
+        return C;
+    }
     // (cols: nonzero_columns(A))
     Mat on_free(const Eigen::Ref<const RowMat>& A, std::pair<Eigen::Index, Eigen::Index> cols) const {
         if (identity_) return Mat(A);
