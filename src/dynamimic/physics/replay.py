@@ -102,7 +102,8 @@ def _fall(sim: SimulatedRobot, data: mujoco.MjData, base_z0: float, allowed: set
         return f"base below {FALL_HEIGHT_RATIO:.0%} of its starting height"
     if data.ncon == 0:
         return None
-    # (every contact's geom pair in one array: a contact at a time cost ~10 µs of each simulated step)
+    # (every contact's geom pair in one array: read a contact at a time, the 8 contacts of a double support
+    # cost 74 µs a simulated step, against 4.7 µs so and mj_step's 145 µs)
     for a, b in data.contact.geom.tolist():
         if sim.floor_geom in (a, b):
             other = b if a == sim.floor_geom else a

@@ -41,7 +41,7 @@ constexpr double FEASIBILITY_TOL = 1e-9;
 constexpr double VIOLATED_TOL = 1e-6;
 constexpr double ACTIVE_TOL = 1e-7;   // screening: a row within this (relative) of a bound is kept next time
 constexpr double RANK_TOL = 1e-9;     // the pivoted R's diagonal above this · max(1, |R_00|)
-constexpr double INDEPENDENT_TOL = 1e-6;   // DampedLeastSquares::independent_columns: σ_min over max(1, ‖C‖_F)
+constexpr double INDEPENDENT_TOL = 1e-6;   // DampedLeastSquares::independent_columns: σ_min over √m max(1, ‖C‖_F)
 constexpr double EPS_Z = 1e-8;        // the QPs' proximal term ε‖z‖² (slacks have unit weight)
 constexpr double EPS_LADDER[] = {EPS_Z, 1e-6, 1e-4};   // retried on a solver failure
 // (ε, daqp's primal tolerance) for the slack QP of a level: the ε ladder, then a looser tolerance inside
@@ -873,7 +873,7 @@ class DampedLeastSquares {
             z_star = Vec::Zero(C.cols());
             z_star.head(live_) = llt_.solve(Ca.transpose() * d);
         }
-        independent_columns = ok && Ca.rows() >= live_ && independent(G, Ca.norm());
+        independent_columns = ok && Ca.rows() >= live_ && independent(G, Ca.rows(), Ca.norm());
     }
     bool ok;
     Vec z_star;
@@ -903,15 +903,16 @@ class DampedLeastSquares {
     }
 
   private:
-    // σ_min(C_a) > INDEPENDENT_TOL · max(1, ‖C_a‖_F), from G = C_aᵀC_a = L Lᵀ: σ_min(C_a) = σ_min(L) ≥
-    // 1/‖L⁻¹‖_F. The QR's rank test keeps |R_ii| > RANK_TOL · max(1, |R_00|), and |R_ii| ≥ σ_min, |R_00|
-    // ≤ ‖C_a‖_F: this margin (1e3 over RANK_TOL) also covers the round-off of forming and factoring G
-    // (~n ε ‖G‖, against σ_min² ≥ 1e-12 ‖G‖ here).
-    static bool independent(const Mat& G, double norm) {
+    // σ_min(C_a) > INDEPENDENT_TOL · √m · max(1, ‖C_a‖_F) (C_a: m × live), from G = C_aᵀC_a = L Lᵀ:
+    // σ_min(C_a) = σ_min(L) ≥ 1/‖L⁻¹‖_F. Nullspace's pivoted QR of C_aᵀ keeps rank `live` where every
+    // |R_kk| > RANK_TOL · max(1, |R_00|); pivoting makes |R_kk| the largest column norm of the trailing
+    // block, so |R_kk| ≥ σ_k/√m ≥ σ_min/√m, and |R_00| ≤ ‖C_a‖_F. The margin of 1e3 over RANK_TOL covers
+    // the round-off of forming and factoring G (~(m + live) ε ‖C_a‖_F², against σ_min² ≥ 1e-12 ‖C_a‖_F²).
+    static bool independent(const Mat& G, Eigen::Index m, double norm) {
         Eigen::LLT<Mat> llt(G);
         if (llt.info() != Eigen::Success) return false;
         const Mat L_inv = llt.matrixL().solve(Mat::Identity(G.rows(), G.cols()));
-        return 1.0 / L_inv.norm() > INDEPENDENT_TOL * std::max(1.0, norm);
+        return 1.0 / L_inv.norm() > INDEPENDENT_TOL * std::sqrt(static_cast<double>(m)) * std::max(1.0, norm);
     }
     int live_;
     double root_mu_;
