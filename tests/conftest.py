@@ -16,6 +16,16 @@ MOCAP_DIR = REPO.parent / "shared" / "data" / "mocap"
 CMU_CLIPS = sorted(p.name for p in MOCAP_DIR.glob("*.bvh")) if MOCAP_DIR.is_dir() else []
 
 
+def qhull_margin(point_xy, vertices_xy) -> float:
+    """Distance from a point to the edge of the convex hull of the vertices by Qhull (positive inside,
+    negative outside): the independent reference for the metrics' vectorised support_margins."""
+    import numpy as np
+    from scipy.spatial import ConvexHull
+
+    equations = ConvexHull(vertices_xy).equations   # n·x + c <= 0 inside, n unit
+    return float(-np.max(equations[:, :2] @ point_xy + equations[:, 2]))
+
+
 def require_shared_data() -> Path:
     """The shared mocap folder; skip where absent, but fail under CI (the variable CI is set)."""
     if not CMU_CLIPS:

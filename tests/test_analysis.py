@@ -62,9 +62,10 @@ def _sole(centre, yaw, half=(0.1, 0.06)):
 
 def test_support_margins_match_qhull_on_random_supports():
     """The vectorised margins (metrics.json's min_zmp_margin_m, the ZMP intervals) against Qhull's hull
-    (support_margin): double supports whose soles lie side by side (collinear edges), apart, turned,
+    (conftest.qhull_margin): double supports whose soles lie side by side (collinear edges), apart, turned,
     single supports (the other sole masked), points inside and outside."""
-    from dynamimic.analysis.metrics import support_margin, support_margins
+    from conftest import qhull_margin
+    from dynamimic.analysis.metrics import support_margins
 
     rng = np.random.default_rng(7)
     T = 400
@@ -80,7 +81,7 @@ def test_support_margins_match_qhull_on_random_supports():
             valid[k, rng.integers(2) * 4:][:4] = False   # single support
     points = rng.uniform(-0.4, 0.4, (T, 2))
     got = support_margins(points, vertices, valid)
-    expected = np.array([support_margin(points[k], vertices[k][valid[k]]) for k in range(T)])
+    expected = np.array([qhull_margin(points[k], vertices[k][valid[k]]) for k in range(T)])
     assert (expected > 0).sum() > 40 and (expected < 0).sum() > 40   # both sides of the edge tried
     assert np.abs(got - expected).max() < 1e-12
     # fewer than two distinct vertices make no support

@@ -194,9 +194,10 @@ def test_run_writes_a_consistent_motion_and_its_metrics(tmp_path, demo_bvh, talo
     assert np.allclose(np.linalg.norm(motion.q[:, 3:7], axis=1), 1.0)
     check_physics(motion, talos, stride=10)
     # the ZMP lies in the support polygon, and the soles stay put
-    from dynamimic.analysis.metrics import support_margin, vertex_positions
+    from conftest import qhull_margin
+    from dynamimic.analysis.metrics import vertex_positions
     points = vertex_positions(motion, talos)
-    margins = [support_margin(motion.zmp[k, :2], points[k].reshape(-1, 3)[:, :2]) for k in range(0, T, 10)]
+    margins = [qhull_margin(motion.zmp[k, :2], points[k].reshape(-1, 3)[:, :2]) for k in range(0, T, 10)]
     assert min(margins) >= -1e-6
     assert np.abs(points - points[0]).max() < 1e-3
     metrics = json.loads((out / "metrics.json").read_text())["dynamics"]

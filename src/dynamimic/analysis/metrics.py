@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
-from scipy.spatial import ConvexHull
 
 from ..control.loop import phase_schedules
 from ..robot.model import RobotModel
@@ -78,26 +77,21 @@ def _vertices_on_parents(motion, robot: RobotModel) -> tuple[list[int], list[np.
              for vertices, frame in zip(motion.contact_vertices, frames)])
 
 
-def support_margin(point_xy: np.ndarray, vertices_xy: np.ndarray) -> float:
-    """Distance from a point to the edge of the convex hull of vertices: positive inside, negative outside."""
-    hull = ConvexHull(vertices_xy)
-    # hull.equations: n·x + c <= 0 inside, n unit; the margin is the smallest distance to an edge line
-    return float(-np.max(hull.equations[:, :2] @ point_xy + hull.equations[:, 2]))
-
-
 # m: a vertex this close to the outer side of a line through two others still counts as on its inner
 # side (round-off on collinear edges: two soles side by side share their front and back lines)
 _ON_LINE = 1e-12
 
 
 def support_margins(points_xy: np.ndarray, vertices_xy: np.ndarray, valid: np.ndarray, chunk: int = 2048) -> np.ndarray:
-    """support_margin of each instant at once: points (T, 2), vertices (T, V, 2), of which those `valid`
-    (T, V) make the support (NaN where fewer than two distinct ones do). A run has one hull a step,
-    and Qhull took ~150 µs for each (1.5 s of a 10 s motion's metrics).
+    """Per instant, the distance from the point to the edge of the convex hull of the vertices, positive
+    inside, negative outside (then: to the farthest edge line it is beyond): points (T, 2), vertices
+    (T, V, 2), of which those `valid` (T, V) make the support (NaN where fewer than two distinct ones
+    do). Every instant at once: a run has one hull a step, and Qhull took ~150 µs for each (1.5 s of a
+    10 s motion's metrics).
 
     The hull's edge lines are the lines through two vertices with every vertex on their inner side
     (left of a → b: counter-clockwise), so the margin is the smallest signed distance from the point to
-    such a line, positive on the inner side: support_margin's −max(n·x + c) over the same lines."""
+    such a line, positive on the inner side: Qhull's −max(n·x + c) over its facets, the same lines."""
     T, V = valid.shape
     a_idx, b_idx = np.nonzero(~np.eye(V, dtype=bool))   # every ordered pair of vertices
     out = np.empty(T)
