@@ -8,7 +8,8 @@
    time and the real-time factor of the whole loop (or where the motion diverged);
 3. for each of our runs, the median time of the step's parts: Pinocchio's terms, building the levels,
    the HQP; and the HQP's mean time per step split into daqp, the factorisations, the rest of the
-   compiled cascade, and the Python around it. The parts come from a second run of the same motion,
+   compiled cascade, and the Python around it, then by level (by name; the levels solved jointly with
+   the dynamics count as it) and its least-norm step. The parts come from a second run of the same motion,
    timed by wrappers (StepParts), which cost the step ~20 µs: the step times and real-time factors
    above are from runs without them.
 
@@ -20,6 +21,7 @@ from __future__ import annotations
 
 import json
 import os
+import platform
 import subprocess
 import sys
 import time
@@ -50,6 +52,19 @@ STANDING_ROUNDS = 3
 POSTURE_KP = 100.0
 
 
+def machine() -> dict:
+    """The CPU the figures were measured on (they differ by a third between the machines this project has
+    run on: the standing step took 348 us on one, 181 us on an AMD EPYC of 2 cores)."""
+    out = {"cpu": platform.processor() or platform.machine(), "cores": os.cpu_count()}
+    try:
+        out["cpu"] = next(line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
+                          if line.startswith("model name"))
+        out["l2_cache"] = Path("/sys/devices/system/cpu/cpu0/cache/index2/size").read_text().strip()
+    except (OSError, StopIteration):
+        pass
+    return out
+
+
 def stats(times_s) -> dict:
     us = np.asarray(times_s) * 1e6
     return {"median_us": float(np.median(us)), "p95_us": float(np.percentile(us, 95)), "steps": int(us.size)}
@@ -70,6 +85,7 @@ class StepParts:
         self.times = {name: [] for name in self.PARTS}
         self.compiled = 0.0   # seconds in the compiled cascade, summed over the control steps' HQP solves
         self.native = {"daqp": 0.0, "factorisations": 0.0}
+        self.by_level: dict[str, float] = {}   # seconds per level name, summed over the steps' HQP solves
         self._in_hqp = False
         self._real = {(cls, attr): getattr(cls, attr) for cls, attr in self.PARTS.values()}
         for name, (cls, attr) in self.PARTS.items():
@@ -97,7 +113,15 @@ class StepParts:
                     self._in_hqp = False
                     for name, seconds in cascade._cascade.timing().items():
                         self.native[name] += seconds - before[name]
+                    self._add_levels(args[1])
         return timed
+
+    def _add_levels(self, levels) -> None:
+        """The last solve's time per level (WorkingSetSolver.solve(self, levels, n)) added by name."""
+        per_level, least_norm = cascade._cascade.last_level_times()
+        for level, seconds in zip(levels, per_level):
+            self.by_level[level.name] = self.by_level.get(level.name, 0.0) + seconds
+        self.by_level["(least norm)"] = self.by_level.get("(least norm)", 0.0) + least_norm
 
     def __exit__(self, *exc) -> None:
         for (owner, attr), real in self._real.items():
@@ -114,6 +138,11 @@ class StepParts:
         split["python"] = float(np.sum(self.times["hqp"]) - self.compiled) / steps * 1e6
         return split
 
+    def hqp_levels_mean_us(self) -> dict:
+        """Per step, on average, the compiled cascade's time in each level (by name), most first."""
+        steps = len(self.times["hqp"])
+        return {name: seconds / steps * 1e6 for name, seconds in sorted(self.by_level.items(), key=lambda e: -e[1])}
+
 
 def ours(robot, reference: ReferenceMotion, seconds: float) -> tuple[dict, float]:
     """Our run's step times and real-time factor, then the same run again for its parts (StepParts)."""
@@ -125,6 +154,7 @@ def ours(robot, reference: ReferenceMotion, seconds: float) -> tuple[dict, float
         _run(robot, reference, seconds)
     out["parts_median_us"] = parts.medians_us()
     out["hqp_split_mean_us"] = parts.hqp_split_mean_us()
+    out["hqp_levels_mean_us"] = parts.hqp_levels_mean_us()
     return out, float(np.abs(motion.q[-1, 2] - motion.q[0, 2]))
 
 
@@ -138,8 +168,9 @@ def _run(robot, reference: ReferenceMotion, seconds: float):
 
 def parts_line(result: dict) -> str:
     split = ", ".join(f"{k} {v:.0f}" for k, v in result["hqp_split_mean_us"].items())
+    levels = ", ".join(f"{k} {v:.0f}" for k, v in result["hqp_levels_mean_us"].items() if v >= 0.5)
     return ("  parts (median us): " + ", ".join(f"{k} {v:.0f}" for k, v in result["parts_median_us"].items())
-            + f"\n  HQP per step (mean us): {split}")
+            + f"\n  HQP per step (mean us): {split}\n  HQP by level (mean us): {levels}")
 
 
 def tsid_standing(robot, steps: int) -> dict:
@@ -179,7 +210,9 @@ def standing_side_by_side(robot) -> tuple[dict, dict]:
 def main() -> None:
     robot = load_robot("talos")
     standing, tsid = standing_side_by_side(robot)
-    results = {"robot": "talos", "standing_dynamimic": standing, "standing_tsid": tsid, "clips": {}}
+    results = {"robot": "talos", "machine": machine(), "standing_dynamimic": standing, "standing_tsid": tsid,
+               "clips": {}}
+    print(f"machine: {results['machine']}")
     if tsid.get("available"):
         results["ratio_dynamimic_over_tsid_median"] = standing["median_us"] / tsid["median_us"]
     print(f"standing, dynamimic strict stack: median {standing['median_us']:.0f} us, p95 {standing['p95_us']:.0f} us")

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 
-from dynamimic.hqp import HqpInputError, Level, WorkingSetSolver, solve, solve_reference
+from dynamimic.hqp import HqpInputError, Level, WorkingSetSolver, _cascade, solve, solve_reference
 
 # Tolerances held: equality-only hierarchies match the closed-form cascade to 1e-7; on mixed random
 # hierarchies the fast path and the reference agree on every level's slack norm to 1e-4 relative to
@@ -281,6 +283,28 @@ def test_a_level_narrower_than_the_variables_acts_on_the_leading_ones():
     assert solve([Level.equality(np.ones((1, 2)), [1.0]), Level.equality(np.eye(3), np.zeros(3))]).x.size == 3
 
 
+def test_the_last_solves_time_per_level_counts_the_levels_solved_and_fits_in_the_solve():
+    """_cascade.last_level_times (bench/step.py's split of the HQP by level): one entry per level of the last
+    solve, zero for a level without rows and for the levels below the one that leaves no variable free,
+    and with the least-norm step's no more than the whole solve took."""
+    rng = np.random.default_rng(3)
+    n = 10
+    levels = [Level.equality(rng.standard_normal((3, n)), rng.standard_normal(3), "first"),
+              Level(np.zeros((0, n)), np.zeros(0), np.zeros(0), "empty"),
+              Level(rng.standard_normal((4, n)), np.full(4, -0.1), np.full(4, 0.1), "bounds"),
+              Level.equality(np.eye(n), rng.standard_normal(n), "all of x"),
+              Level.equality(rng.standard_normal((2, n)), rng.standard_normal(2), "nothing left")]
+    for solver in (lambda: solve(levels, n), lambda: WorkingSetSolver().solve(levels, n)):
+        start = time.perf_counter()
+        assert solver().ok
+        wall = time.perf_counter() - start
+        per_level, least_norm = _cascade.last_level_times()
+        assert len(per_level) == len(levels)
+        assert per_level[0] > 0 and per_level[2] > 0 and per_level[3] > 0
+        assert per_level[1] == 0 and per_level[4] == 0
+        assert least_norm >= 0 and sum(per_level) + least_norm <= wall
+
+
 def test_working_set_screening_gives_the_full_hierarchys_answer():
     """WorkingSetSolver leaves out rows inactive at the last solve; over a drifting sequence of problems
     (as in a control loop) its slacks equal the plain solve's, and no row it left out is violated."""
@@ -299,9 +323,11 @@ def test_working_set_screening_gives_the_full_hierarchys_answer():
 
 
 def test_warm_started_qps_give_the_cold_answers_in_fewer_iterations():
-    """WorkingSetSolver starts each level's QP from the rows active at the same QP's last answer: over a
+    """WorkingSetSolver starts each level's QP from the rows active at the same QP's last answer, first
+    as its working set (answered where the KKT conditions hold there), else as daqp's start: over a
     slowly drifting sequence whose answers hold 10-20 bounds active, its answers are those of the same
-    solver started cold, in fewer daqp iterations."""
+    solver started cold, with QPs answered by the guessed working set at every step and in fewer daqp
+    iterations."""
 
     rng = np.random.default_rng(3)
     n = 30
@@ -309,6 +335,7 @@ def test_warm_started_qps_give_the_cold_answers_in_fewer_iterations():
     b0 = 3.0 * rng.standard_normal(20)
     warm, cold = WorkingSetSolver(), WorkingSetSolver(warm_start=False)
     iterations = {"warm": 0, "cold": 0}
+    guessed = 0
     active = []
     for step in range(40):
         drift = 0.02 * step * np.sin(np.arange(20) + 0.1 * step)
@@ -320,8 +347,10 @@ def test_warm_started_qps_give_the_cold_answers_in_fewer_iterations():
         np.testing.assert_allclose(hot.x, fresh.x, rtol=0, atol=1e-8)
         iterations["warm"] += hot.info["qp_iterations"]
         iterations["cold"] += fresh.info["qp_iterations"]
+        guessed += hot.info["qp_guessed"] > 0
         active.append(int((hot.x < 1e-9).sum()))
     assert 10 <= np.median(active) <= 25
+    assert guessed >= 39   # (not the first step: nothing to guess from)
     assert iterations["warm"] < 0.6 * iterations["cold"], iterations
 
 

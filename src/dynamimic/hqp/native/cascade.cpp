@@ -56,10 +56,19 @@ constexpr int FALLBACK = 100;         // exit code marking a level solved by a f
 daqp_quadprog_fn daqp_quadprog = nullptr;
 daqp_default_settings_fn daqp_default_settings = nullptr;
 
-// Seconds spent in daqp and in the factorisations (QR, Cholesky, reflectors), for bench/step.py.
+// Seconds spent in daqp and in the factorisations (QR, Cholesky, reflectors), for bench/step.py; and per
+// level of the last solve (summed over its screening rounds) with its least-norm step, which bench/step.py
+// reads after each control step's solve (last_level_times) to say which levels the HQP's time goes to.
 struct Timing {
     double daqp = 0.0, factorisations = 0.0;
     long iterations = 0;   // daqp's, summed (a solve reports its own: Result::count)
+    long guessed = 0;      // QPs answered by their warm start's working set (guessed_answer), summed
+    std::vector<double> levels;   // the last solve's, per level (a joint solve's: its first level's)
+    double least_norm = 0.0;      // the last solve's
+    void start_solve(size_t levels_given) {
+        levels.assign(levels_given, 0.0);
+        least_norm = 0.0;
+    }
 } timing;
 
 class Timed {
@@ -264,9 +273,77 @@ struct Warm {
     WarmEntry& entry;
 };
 
-// min ½ yᵀH y + fᵀy s.t. blower <= [y_0..y_{ms−1}; A y] <= bupper; sense is daqp's (equalities marked).
-// lam, where given, gets the multipliers (non-zero on the rows daqp's answer holds at a bound). With
-// `warm`, started from the rows of its entry, which then gets this answer's active rows.
+// The optimum of daqp_solve's QP (H diagonal, as it takes it) where its active rows are the equalities
+// and the rows of the warm start's entry, each at the bound the entry says (the answer at the last control
+// step had them, and they seldom change from one step to the next): the equality-constrained minimiser,
+// from the normal equations of the working set (E H⁻¹ Eᵀ λ = b + E H⁻¹ f, y = H⁻¹(Eᵀλ − f)), is the QP's
+// optimum where it meets every other row (to primal_tol, relative) and each multiplier has its bound's
+// sign (the KKT conditions; H > 0 makes the optimum unique). False, with y and lam unspecified, where it
+// does not, or where the working set's rows are dependent: daqp then solves the QP. lam as daqp gives it
+// (negative at a lower bound). On the demo's first 4 s it answers 2.9 of the 4.1 QPs a step (05_02's:
+// 4.4 of 6.5), a try taking ~4.6 µs: the time in daqp and here a step went 34.7 → 27.8 µs (05_02's:
+// 91 → 77), the step's median 3-9 % lower (three runs each, alternated).
+bool guessed_answer(const Mat& H, const Vec& f, const RowMat& A, const Vec& bupper, const Vec& blower,
+                    const std::vector<int>& sense, double primal_tol, int ms, const Warm& warm, Vec& y, Vec& lam) {
+    const Eigen::Index n = H.rows(), m = bupper.size();
+    const Vec h_inv = H.diagonal().cwiseInverse();
+    if (!(h_inv.array() > 0.0).all()) return false;
+    std::vector<Eigen::Index> working;
+    std::vector<char> at_lower;
+    for (Eigen::Index i = 0; i < m; ++i) {
+        if (sense[i] & DAQP_IMMUTABLE) {
+            working.push_back(i);
+            at_lower.push_back(0);
+            continue;
+        }
+        const auto found = warm.tags[i] == NO_TAG ? warm.entry.end() : warm.entry.find(warm.tags[i]);
+        if (found == warm.entry.end()) continue;
+        working.push_back(i);
+        at_lower.push_back(found->second);
+    }
+    const Eigen::Index k = static_cast<Eigen::Index>(working.size());
+    if (k > n) return false;
+    RowMat E = RowMat::Zero(k, n);   // the working set's rows of [I_ms 0; A]
+    Vec b(k);
+    for (Eigen::Index j = 0; j < k; ++j) {
+        const Eigen::Index i = working[j];
+        if (i < ms)
+            E(j, i) = 1.0;
+        else
+            E.row(j) = A.row(i - ms);
+        b[j] = at_lower[j] ? blower[i] : bupper[i];
+    }
+    const RowMat EH = E * h_inv.asDiagonal();
+    const Mat K = EH * E.transpose();
+    Eigen::LLT<Mat> llt(K);
+    if (llt.info() != Eigen::Success) return false;
+    // a row nearly in the span of the ones before it (in the H⁻¹ metric) makes the multipliers ambiguous
+    const Vec pivots = llt.matrixLLT().diagonal();
+    for (Eigen::Index j = 0; j < k; ++j)
+        if (!(pivots[j] * pivots[j] > 1e-12 * K(j, j))) return false;
+    const Vec multipliers = llt.solve(b + EH * f);
+    y = h_inv.cwiseProduct(E.transpose() * multipliers - f);
+    const double floor = 1e-12 * (1.0 + (k ? multipliers.cwiseAbs().maxCoeff() : 0.0));
+    lam.setZero();
+    for (Eigen::Index j = 0; j < k; ++j) {
+        const Eigen::Index i = working[j];
+        const bool wrong_sign = at_lower[j] ? multipliers[j] < -floor : multipliers[j] > floor;
+        if (wrong_sign && !(sense[i] & DAQP_IMMUTABLE)) return false;
+        lam[i] = -multipliers[j];
+    }
+    const Vec values = A * y;
+    for (Eigen::Index i = 0; i < m; ++i) {
+        const double v = i < ms ? y[i] : values[i - ms], tol = primal_tol * (1.0 + std::abs(v));
+        if (!(v >= blower[i] - tol && v <= bupper[i] + tol)) return false;
+    }
+    return true;
+}
+
+// min ½ yᵀH y + fᵀy s.t. blower <= [y_0..y_{ms−1}; A y] <= bupper, H diagonal (every QP of the cascade's
+// is: I, or a slack QP's weights); sense is daqp's (equalities marked). lam, where given, gets the
+// multipliers (non-zero on the rows the answer holds at a bound). With `warm`, first the working set of
+// its entry (guessed_answer), else daqp started from the rows of its entry, which then gets the answer's
+// active rows.
 int daqp_solve(Mat& H, Vec& f, RowMat& A, Vec& bupper, Vec& blower, std::vector<int>& sense, double primal_tol,
                Vec& y, int ms = 0, Vec* lam_out = nullptr, Warm* warm = nullptr) {
     Timed timed(timing.daqp);
@@ -275,6 +352,10 @@ int daqp_solve(Mat& H, Vec& f, RowMat& A, Vec& bupper, Vec& blower, std::vector<
     Vec own;
     Vec& lam = lam_out ? *lam_out : own;
     lam.resize(std::max(m, 1));
+    if (warm && guessed_answer(H, f, A, bupper, blower, sense, primal_tol, ms, *warm, y, lam)) {
+        ++timing.guessed;
+        return 1;   // (the entry holds these rows already)
+    }
     DAQPProblem qp{n, m, ms, H.data(), f.data(), A.rows() ? A.data() : nullptr,
                    m ? bupper.data() : nullptr, m ? blower.data() : nullptr, m ? sense.data() : nullptr,
                    nullptr, 0, 0};
@@ -854,6 +935,7 @@ int level_daqp(const Options& opt, Mat& H, Vec& f, RowMat& A, Vec& hi, Vec& lo, 
 struct Counters {
     int qp_solves = 0, fallbacks = 0, least_distance = 0, repaired = 0;
     long qp_iterations = 0;   // daqp's
+    long qp_guessed = 0;      // QPs answered by their warm start's working set (guessed_answer)
 };
 
 // min ½‖C z − d‖² + ½μ‖z‖² (μ > 0) without the held rows: the Cholesky factor R of CᵀC + μI and the
@@ -1202,7 +1284,7 @@ bool none_masked(const std::vector<Level>& levels, int until) {
 
 Result solve(const std::vector<Level>& levels, int n, const Options& opt, JointStart* start = nullptr) {
     Result result;
-    const long iterations = timing.iterations;
+    const long iterations = timing.iterations, guessed = timing.guessed;
     result.split = split_column(levels, n);
     Subspace space(n, result.split);
     Counters& count = result.count;
@@ -1216,6 +1298,7 @@ Result solve(const std::vector<Level>& levels, int n, const Options& opt, JointS
     for (int k = 0; k < static_cast<int>(levels.size()); ++k) {
         const Level& level = levels[k];
         if (level.rows() == 0 || space.free() == 0 || k <= merged_until) continue;
+        Timed timed(timing.levels[k]);
         Mat C;
         std::optional<Nullspace> nullspace;   // an equality level's, where the least-squares step made it
         std::optional<DampedLeastSquares> unconstrained;   // a least_distance_level's
@@ -1296,8 +1379,14 @@ Result solve(const std::vector<Level>& levels, int n, const Options& opt, JointS
         }
         space.hold_and_fix(level, level.rows_to_fix(space.x0));
     }
-    auto [x, least] = least_norm(space, opt);
+    std::pair<Vec, bool> answer;
+    {
+        Timed timed(timing.least_norm);
+        answer = least_norm(space, opt);
+    }
+    auto [x, least] = answer;
     result.count.qp_iterations = timing.iterations - iterations;
+    result.count.qp_guessed = timing.guessed - guessed;
     result.x = x;
     result.least_norm = least;
     return result;
@@ -1431,13 +1520,15 @@ struct Hierarchy {
         }
         // Solution.info as it is; its keys made once (and kept to the end, as Hierarchy's attribute names)
         static const py::handle keys[] = {py::str("qp_solves").release(), py::str("qp_iterations").release(),
-                                          py::str("fallbacks").release(), py::str("least_distance").release(),
-                                          py::str("repaired").release(), py::str("least_norm").release(),
-                                          py::str("split").release(), py::str("screening_rounds").release()};
+                                          py::str("qp_guessed").release(), py::str("fallbacks").release(),
+                                          py::str("least_distance").release(), py::str("repaired").release(),
+                                          py::str("least_norm").release(), py::str("split").release(),
+                                          py::str("screening_rounds").release()};
         const py::object values[] = {py::int_(result.count.qp_solves), py::int_(result.count.qp_iterations),
-                                     py::int_(result.count.fallbacks), py::int_(result.count.least_distance),
-                                     py::int_(result.count.repaired), py::bool_(result.least_norm),
-                                     py::int_(result.split), rounds ? py::object(py::int_(rounds)) : py::object()};
+                                     py::int_(result.count.qp_guessed), py::int_(result.count.fallbacks),
+                                     py::int_(result.count.least_distance), py::int_(result.count.repaired),
+                                     py::bool_(result.least_norm), py::int_(result.split),
+                                     rounds ? py::object(py::int_(rounds)) : py::object()};
         py::dict info;
         for (size_t i = 0; i < std::size(keys); ++i)
             if (values[i] && PyDict_SetItem(info.ptr(), keys[i].ptr(), values[i].ptr())) throw py::error_already_set();
@@ -1451,6 +1542,7 @@ py::tuple solve_py(const py::sequence& levels, int n, bool fallback, py::object 
                   std::vector<int> failing_levels, int daqp_fault) {
     const Hierarchy h(levels, n);
     h.check();
+    timing.start_solve(h.size());
     Options opt{fallback, std::move(interior_point), ldp_min_rows, std::move(failing_levels),
                 static_cast<DaqpFault>(daqp_fault)};
     return h.outputs(solve(h.levels(std::vector<const bool*>(h.size(), nullptr)), n, opt));
@@ -1468,6 +1560,7 @@ py::tuple screened_solve_py(const py::sequence& levels, int n, int max_rounds, p
                            bool warm_start) {
     const Hierarchy h(levels, n);
     h.check();
+    timing.start_solve(h.size());
     if (!warm_start) memory.warm = WarmStarts{};
     std::vector<std::vector<char>> keeps(h.size());   // per screened level, the rows solved with
     for (size_t k = 0; k < h.size(); ++k) {
@@ -1569,4 +1662,7 @@ PYBIND11_MODULE(_cascade, m) {
     m.def("timing", [] { return py::dict(py::arg("daqp") = timing.daqp, py::arg("factorisations") = timing.factorisations); },
           "Seconds spent so far in daqp and in the factorisations (QR, Cholesky, reflectors).");
     m.def("reset_timing", [] { timing = Timing{}; });
+    m.def("last_level_times", [] { return py::make_tuple(timing.levels, timing.least_norm); },
+          "The last solve's seconds per level (summed over its screening rounds; the levels solved jointly "
+          "with the first of them count as it) and in its least-norm step.");
 }
