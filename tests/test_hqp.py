@@ -351,7 +351,8 @@ def test_warm_started_qps_give_the_cold_answers_in_fewer_iterations():
         active.append(int((hot.x < 1e-9).sum()))
     assert 10 <= np.median(active) <= 25
     assert guessed >= 39   # (not the first step: nothing to guess from)
-    assert iterations["warm"] < 0.6 * iterations["cold"], iterations
+    # where the active set changed (7 times), the guess was refused and daqp found the new one
+    assert 0 < iterations["warm"] < 0.6 * iterations["cold"], iterations
 
 
 def test_damped_level_is_damped_least_squares_in_the_free_space():
