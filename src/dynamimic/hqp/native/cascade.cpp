@@ -1295,10 +1295,13 @@ Result solve(const std::vector<Level>& levels, int n, const Options& opt, JointS
         merged_until = start->merged_until;
         try_merge = false;
     }
+    // (summed here, then added to `timing`: PIQP's Python callback may run another solve meanwhile)
+    std::vector<double> level_seconds(levels.size(), 0.0);
+    double least_norm_seconds = 0.0;
     for (int k = 0; k < static_cast<int>(levels.size()); ++k) {
         const Level& level = levels[k];
         if (level.rows() == 0 || space.free() == 0 || k <= merged_until) continue;
-        Timed timed(timing.levels[k]);
+        Timed timed(level_seconds[k]);
         Mat C;
         std::optional<Nullspace> nullspace;   // an equality level's, where the least-squares step made it
         std::optional<DampedLeastSquares> unconstrained;   // a least_distance_level's
@@ -1381,10 +1384,13 @@ Result solve(const std::vector<Level>& levels, int n, const Options& opt, JointS
     }
     std::pair<Vec, bool> answer;
     {
-        Timed timed(timing.least_norm);
+        Timed timed(least_norm_seconds);
         answer = least_norm(space, opt);
     }
     auto [x, least] = answer;
+    if (timing.levels.size() == levels.size())
+        for (size_t k = 0; k < levels.size(); ++k) timing.levels[k] += level_seconds[k];
+    timing.least_norm += least_norm_seconds;
     result.count.qp_iterations = timing.iterations - iterations;
     result.count.qp_guessed = timing.guessed - guessed;
     result.x = x;
