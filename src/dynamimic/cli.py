@@ -74,6 +74,7 @@ def _scenario_from_options(args):
                     dynamics=DynamicsSpec(dt=args.dt, friction=not args.no_friction,
                                           torque_limits=not args.no_torque_limits,
                                           joint_limits=not args.no_joint_limits, feedforward=args.feedforward,
+                                          plan=args.plan,
                                           **({} if args.max_runs is None else {"max_runs": args.max_runs})),
                     stack=StackSpec(posture=PostureSpec(kp=args.posture_kp)))
     return LoadedScenario(spec, Path(f"--mocap {clip.name}"), {})
@@ -202,6 +203,9 @@ def _dynamics_arguments(p) -> None:
     p.add_argument("--no-friction", action="store_true", help="leave tangential forces free, as the paper")
     p.add_argument("--no-torque-limits", action="store_true")
     p.add_argument("--no-joint-limits", action="store_true", help="no position/velocity limits on q̈")
+    p.add_argument("--plan", action="store_true",
+                   help="with --mocap: plan the whole motion ahead (Crocoddyl) and have the 1 kHz stack track the plan "
+                        "(a scenario's dynamics.plan)")
     p.add_argument("--max-runs", type=_positive_int, default=None,
                    help="with --mocap: the reshaping's runs at most, each from t = 0, before a fall is the answer "
                         "(a scenario file's dynamics.max_runs, whose default it keeps)")

@@ -137,7 +137,7 @@ def default_stack(robot: RobotModel, reference: ReferenceTrajectory, posture_kp:
                   posture_priority: float = POSTURE_PRIORITY, balance_priority: float = BALANCE_PRIORITY,
                   swing_priority: float = SWING_FOOT_PRIORITY, height_priority: float = HEIGHT_PRIORITY,
                   swing_orientation_priority: float = SWING_ORIENTATION_PRIORITY,
-                  groups: dict[str, tuple[float | None, float | None]] | None = None) -> Stack:
+                  groups: dict[str, tuple[float | None, float | None]] | None = None, planned: bool = False) -> Stack:
     """Posture on every joint group (one level), contacts from the retargeting's phases made feasible
     (contact_schedules); above the posture, in this order: the balance task (the COM's x-y goes where
     the human's weight is, over the robot's soles), for each sole while it swings the position of its
@@ -162,7 +162,9 @@ def default_stack(robot: RobotModel, reference: ReferenceTrajectory, posture_kp:
         # The COM follows the reference's relative to the feet, inside the support (balance.py); its
         # height shifted by what putting the soles on the floor moved the start (a few cm at most).
         z_shift = floor_shift(robot, reference, stack)
-        stack.add(BalanceTask("balance:com", robot, reference, schedules, balance_kp), balance_priority)
+        balance = (ComTask("balance:com", [1, 1, 0], reference.com_state, balance_kp) if planned
+                   else BalanceTask("balance:com", robot, reference, schedules, balance_kp))
+        stack.add(balance, balance_priority)
         stack.add(ComTask("height:com", [0, 0, 1], height_target(reference, z_shift), balance_kp), height_priority)
     for schedule in schedules:
         add_swing_task(stack, robot, reference, schedule, schedules, swing_kp, swing_priority,

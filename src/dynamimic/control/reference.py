@@ -22,13 +22,16 @@ from .contacts import flat_on_floor
 from .tasks import min_jerk
 
 
+SMOOTHING_HZ = 8.0   # the retargeting's low-pass for the loop (ReferenceTrajectory)
+
+
 class ReferenceTrajectory:
     """q*(t) and its derivatives for the loop. `smoothing_hz` low-passes the samples first (zero-phase
     Butterworth, order 4, on the joints, the base position and the base quaternion, renormalised): retargeted captures jump by up to a few
     tenths of a radian between frames (marker noise, IK branch changes), and a spline through a jump
     asks the posture PD for hundreds of rad/s². None keeps the samples as they are."""
 
-    def __init__(self, reference: ReferenceMotion, robot: RobotModel, smoothing_hz: float | None = 8.0,
+    def __init__(self, reference: ReferenceMotion, robot: RobotModel, smoothing_hz: float | None = SMOOTHING_HZ,
                  start_blend: float = 0.5):
         if reference.q.shape[1] != robot.nq:
             raise ValueError(f"reference has {reference.q.shape[1]} coordinates, robot {robot.name} has {robot.nq}")

@@ -20,7 +20,9 @@ from ..analysis import dynamics_metrics
 from ..analysis.effects import frame_series, operational_effect, pd_filtering, reference_oscillations, slide_effect
 from ..analysis.wavelet import fit_amplitude, oscillation_windows, salient_scale, scalogram
 from ..analysis.zmp import single_foot_intervals
+from ..analysis.fidelity import fidelity
 from ..control import DynamicsOptions, ReferenceTrajectory
+from ..control.reference import SMOOTHING_HZ
 from ..control.edits import AXES, add_operational_edit, add_slide
 from ..control.loop import Motion, default_stack
 from ..control.reshape import ReshapedRun, run_reshaped
@@ -30,6 +32,7 @@ from ..errors import InputError
 from ..io import write_json
 from ..mocap import load_mocap
 from ..physics.validate import validate
+from ..plan import Plan, plan_motion
 from ..retarget.cache import cached_retarget
 from ..robot import load_robot
 from .schema import KeyframesOffset, LoadedScenario, OperationalEdit, SinusoidOffset, check_scenario
@@ -48,6 +51,7 @@ class ScenarioRun:
     reshaped_baseline: ReshapedRun | None = None
     metrics: dict = field(default_factory=dict)
     replays: dict = field(default_factory=dict)   # the MuJoCo replays, by name (for the report)
+    plan: Plan | None = None                      # the look-ahead the stack followed (None: the retargeting)
 
 
 def _options(spec) -> DynamicsOptions:
@@ -56,6 +60,7 @@ def _options(spec) -> DynamicsOptions:
 
 
 def base_stack(spec, robot, reference: ReferenceTrajectory) -> Stack:
+    """The scenario's stack over `reference`: the plan where the scenario plans (dynamics.plan)."""
     s = spec.stack
     groups = {g: (o.priority, o.kp) for g, o in s.posture.groups.items()}
     return default_stack(robot, reference, posture_kp=s.posture.kp, swing_kp=s.swing_feet.kp,
@@ -64,7 +69,8 @@ def base_stack(spec, robot, reference: ReferenceTrajectory) -> Stack:
                          balance_priority=s.balance.priority if s.balance else 0.0,
                          height_priority=s.balance.height_priority if s.balance else 0.0,
                          swing_priority=s.swing_feet.priority,
-                         swing_orientation_priority=s.swing_feet.orientation_priority, groups=groups)
+                         swing_orientation_priority=s.swing_feet.orientation_priority, groups=groups,
+                         planned=spec.dynamics.plan)
 
 
 def prepare(loaded: LoadedScenario):
@@ -90,10 +96,18 @@ def execute(loaded: LoadedScenario, duration: float | None = None, progress: boo
     options = _options(spec)
     duration = duration if duration is not None else spec.dynamics.duration
     notify = (lambda message: print(message, file=sys.stderr, flush=True)) if progress else None
-    baseline = run_reshaped(robot, reference_motion, lambda trajectory: base_stack(spec, robot, trajectory),
-                            options, duration, progress, max_runs=spec.dynamics.max_runs, notify=notify)
+    planned = None
+    if spec.dynamics.plan:
+        if notify:
+            notify("planning the whole motion ahead (Crocoddyl)...")
+        planned = plan_motion(robot, reference.reference, duration)
+    followed = planned.as_reference(robot) if planned else reference_motion
+    smoothing = None if planned else SMOOTHING_HZ
+    baseline = run_reshaped(robot, followed, lambda trajectory: base_stack(spec, robot, trajectory),
+                            options, duration, progress, max_runs=spec.dynamics.max_runs, notify=notify,
+                            smoothing_hz=smoothing)
     if not spec.edits:
-        return ScenarioRun(loaded, robot, reference, report, baseline.motion, None, [], baseline)
+        return ScenarioRun(loaded, robot, reference, report, baseline.motion, None, [], baseline, plan=planned)
     edits = [_resolve(loaded, i, edit, robot, reference, baseline.motion, options) for i, edit in enumerate(spec.edits)]
     # An edit entirely after the simulated span (a shortened run) is left out.
     edits = [e for e in edits if e is not None and min(w[0] for w in e["windows"]) < baseline.motion.t[-1]]
@@ -105,9 +119,10 @@ def execute(loaded: LoadedScenario, duration: float | None = None, progress: boo
         return stack
 
     # The edited run starts from the baseline's holds (and may add its own).
-    edited = run_reshaped(robot, reference_motion, edited_stack, options, duration, progress, baseline.holds,
-                          max_runs=spec.dynamics.max_runs, notify=notify)
-    return ScenarioRun(loaded, robot, reference, report, edited.motion, baseline.motion, edits, edited, baseline)
+    edited = run_reshaped(robot, followed, edited_stack, options, duration, progress, baseline.holds,
+                          max_runs=spec.dynamics.max_runs, notify=notify, smoothing_hz=smoothing)
+    return ScenarioRun(loaded, robot, reference, report, edited.motion, baseline.motion, edits, edited, baseline,
+                       plan=planned)
 
 
 # ----- edits: resolve `auto`, then add them to the stack -----
@@ -205,6 +220,9 @@ def measure(run: ScenarioRun, dt: float) -> dict:
     metrics = {"retarget": run.retarget_report,
                "dynamics": dynamics_metrics(motion, robot, run.reference, motion.step_times, dt)}
     metrics["dynamics"]["reshaped"] = run.reshaped.summary()
+    if run.plan is not None:
+        metrics["plan"] = run.plan.info
+    metrics["fidelity"] = fidelity(robot, motion, run.reference.reference, run.reshaped.summary()["held_s"])
     if run.baseline is not None:
         metrics["dynamics_baseline"] = dynamics_metrics(run.baseline, robot, run.reference,
                                                         run.baseline.step_times, dt)

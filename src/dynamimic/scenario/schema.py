@@ -41,6 +41,7 @@ class DynamicsSpec(_Strict):
     joint_limits: bool = True
     feedforward: bool = False
     max_runs: PositiveInt = MAX_RUNS   # reshaping: runs at most, each from t = 0
+    plan: bool = False                 # the look-ahead (dynamimic.plan) before the 1 kHz stack
 
 
 class GroupSpec(_Strict):

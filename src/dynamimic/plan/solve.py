@@ -1,0 +1,144 @@
+"""The look-ahead stage: the whole clip planned in receding windows, stitched into one trajectory.
+
+A window of WINDOW s of knots is solved by BoxFDDP from the previous window's answer where they overlap
+(its state at the window's first knot is the start: the stitched trajectory is one multiple-shooting
+answer, continuous) and the reference beyond (quasi-static torques); its first COMMIT s are kept.
+Windows bound the memory (Crocoddyl's data is a few MB a knot for Talos) and let the solver see
+WINDOW − COMMIT s past what it commits: a weight shift, a landing or a torque peak coming.
+"""
+
+from __future__ import annotations
+
+import resource
+import time
+from dataclasses import dataclass, field
+
+import crocoddyl
+import numpy as np
+
+from ..control.balance import over_the_soles
+from ..control.contacts import flat_on_floor
+from ..retarget.solver import ReferenceMotion
+from ..robot.model import RobotModel
+from .check import PlanError, violations
+from .contacts import ContactPlan, grounded_schedules, make_contact_plan
+from .ocp import KnotModels, Margins, Weights
+from .targets import KnotTargets, knot_targets, manifold_sampler
+
+DT = 0.01          # s between knots
+WINDOW = 2.5       # s of knots a window solves
+COMMIT = 2.0       # s of them it keeps
+MAX_ITER = 40      # BoxFDDP iterations a window
+MAX_DEFECT = 1e-6  # the largest gap between shooting knots a window's answer may keep
+MAX_COST = 1e4     # a window's cost beyond this (its barriers broken: a fall) is no answer
+START_BLEND = 0.5  # s: the reference starts at rest where the robot stands (targets.knot_targets)
+
+
+@dataclass
+class Plan:
+    """The planned motion at the knots: q, v (N), a, τ and the soles' wrenches (N − 1; LOCAL frame)."""
+
+    t: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    tau: np.ndarray
+    wrenches: np.ndarray          # (N − 1, C, 6), zero where a sole is off the floor
+    contacts: ContactPlan
+    targets: KnotTargets
+    info: dict = field(default_factory=dict)   # metrics.json's `plan`
+
+    def as_reference(self, robot: RobotModel) -> ReferenceMotion:
+        """The plan as a reference for the 1 kHz stack: its configurations and its contact phases."""
+        return ReferenceMotion(self.t.copy(), self.q.copy(), 1.0 / self.contacts.dt, robot.actuated_joint_names,
+                               self.contacts.contact_table(), [c.frame for c in robot.contacts])
+
+
+def plan_motion(robot: RobotModel, reference: ReferenceMotion, duration: float | None = None,
+                weights: Weights = Weights(), margins: Margins = Margins(), threads: int = 2) -> Plan:
+    """Plan the reference (the retargeting, as the stack reads it: low-passed) over its first `duration`
+    s (all by default). Raises PlanError where no plan close to it exists (check.violations)."""
+    clock = time.perf_counter()
+    t = reference.t - reference.t[0]
+    end = float(t[-1]) if duration is None else min(float(duration), float(t[-1]))
+    knots = int(round(end / DT)) + 1
+    reference_q = manifold_sampler(robot, t, reference.q)
+    schedules, grounding = grounded_schedules(robot, reference)
+    down = [robot.contacts[i].frame_id for i, s in enumerate(schedules) if s.active(0.0)]
+    if not down:
+        raise PlanError(0.0, "no sole of the reference is on the floor at the start")
+    start_q = over_the_soles(robot, flat_on_floor(robot, reference_q(0.0), down), down)
+    contacts = make_contact_plan(robot, schedules, reference_q, DT, knots, start_q)
+    contacts.changes[:0] = grounding
+    frames = sorted({link.frame_id for link in robot.mocap_map} | {c.frame_id for c in robot.contacts})
+    targets = knot_targets(robot, reference_q, np.arange(knots) * DT, start_q, START_BLEND, frames, frames)
+    models = KnotModels(robot, contacts, targets, weights, margins)
+    xs, us, a, wrenches, windows = _solve_windows(models, knots, start_q, threads)
+    X = np.array(xs)
+    plan = Plan(np.arange(knots) * DT, X[:, :robot.nq], X[:, robot.nq:], a, np.array(us), wrenches, contacts, targets)
+    plan.info = {"solver": "crocoddyl BoxFDDP", "dt_s": DT, "knots": knots, "window_s": WINDOW, "commit_s": COMMIT,
+                 "max_iterations": MAX_ITER, "windows": windows,
+                 "iterations": int(sum(w["iterations"] for w in windows)),
+                 "converged": all(w["converged"] for w in windows),
+                 "wall_s": round(time.perf_counter() - clock, 3),
+                 "peak_memory_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1),
+                 "contact_changes": contacts.changes}
+    found = violations(robot, plan, margins)
+    plan.info["violations"] = found
+    plan.info["us_per_knot_iteration"] = round(sum(w["solve_s"] for w in windows) * 1e6 /
+                                               max(1, sum(w["iterations"] * w["knots"] for w in windows)), 1)
+    return plan
+
+
+def _solve_windows(models: KnotModels, knots: int, start_q: np.ndarray, threads: int):
+    """BoxFDDP over each window in turn (the module's doc); the stitched xs (knots) and us (knots − 1)."""
+    nv = models.robot.nv
+    xs = [np.concatenate([start_q, np.zeros(nv)])] * knots   # (beyond the last window's answer: its last state, held)
+    us: list[np.ndarray | None] = [None] * (knots - 1)
+    a = np.zeros((knots - 1, nv))
+    wrenches = np.zeros((knots - 1, len(models.robot.contacts), 6))
+    soles = [c.frame for c in models.robot.contacts]
+    window, commit = int(round(WINDOW / DT)), int(round(COMMIT / DT))
+    first, known, report = 0, 0, []   # known: the last knot of the last window's answer
+    while first < knots - 1:
+        last = min(first + window, knots - 1)
+        keep = last if last == knots - 1 else first + commit
+        xs[known + 1:last + 1] = [xs[known]] * (last - known)
+        problem = crocoddyl.ShootingProblem(xs[first], [models.running(k) for k in range(first, last)],
+                                            models.terminal(last))
+        problem.nthreads = threads
+        guess_us = list(problem.quasiStatic(xs[first:last]))
+        guess_us = [u if u is not None else g for u, g in zip(us[first:last], guess_us)]
+        solver = crocoddyl.SolverBoxFDDP(problem)
+        solver.th_stop = 1e-5 * (last - first)
+        started = time.perf_counter()
+        converged = solver.solve(xs[first:last + 1], guess_us, MAX_ITER, False, 1e-9)
+        elapsed = time.perf_counter() - started
+        _check_window(solver, first * DT, last * DT)
+        xs[first:last + 1] = [np.array(x) for x in solver.xs]   # (kept to `keep`, the rest a guess)
+        known = last
+        us[first:last] = [np.array(u) for u in solver.us]
+        problem.calc(solver.xs, solver.us)   # (the datas at the answer: the last trial step may have been refused)
+        for k in range(first, keep):
+            data = problem.runningDatas[k - first].differential
+            a[k] = data.xout
+            for name, c in data.multibody.contacts.contacts.todict().items():
+                wrenches[k, soles.index(name)] = c.f.vector
+        report.append({"start_s": round(first * DT, 3), "end_s": round(last * DT, 3), "knots": last - first,
+                       "iterations": int(solver.iter), "converged": bool(converged),
+                       "cost": float(solver.cost), "solve_s": round(elapsed, 3)})
+        first = keep
+        del solver, problem   # (before the next window's models are made: the peak memory is one window's)
+    return xs, us, a, wrenches, report
+
+
+
+def _check_window(solver, start: float, end: float) -> None:
+    """A PlanError where a window's answer is no motion: shooting gaps left open, or a cost that the
+    barriers' breach dominates (the robot falls in the rollout)."""
+    gap = max(float(np.abs(f).max()) for f in solver.fs)
+    if gap > MAX_DEFECT or not np.isfinite(solver.cost) or solver.cost > MAX_COST:
+        raise PlanError(start, f"the optimisation over [{start:.2f}, {end:.2f}] s found no motion close to it "
+                        f"(cost {solver.cost:.3g} after {solver.iter} BoxFDDP iterations, shooting gaps up to "
+                        f"{gap:.2g}): the reference asks there for more than the robot's dynamics, contacts "
+                        "and limits allow")
