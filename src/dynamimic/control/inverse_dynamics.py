@@ -55,6 +55,9 @@ class DynamicsOptions:
     # (singular values near 1: postures, hands) change by (λ/σ)² ≈ 0.1 %.
     task_damping: float = 0.03
     joint_limits: bool = True      # position and velocity limits on q̈ (braking_bound)
+    # A lift-off waits for the COM and the capture point over the other soles (_gate_lift_off); a plan
+    # (dynamimic.plan) has shifted the weight by its lift-offs already, which its wrench cones prove.
+    gate_lift_offs: bool = True
     # rad/s²: the deceleration a joint is planned to brake with before its position limit. A joint's
     # speed toward its limit is kept where this deceleration still stops it there (braking_bound).
     limit_deceleration: float = 20.0
@@ -211,7 +214,8 @@ class InverseDynamics:
         left shorter than MIN_SWING is not taken. A COM still between the feet at lift-off is outside
         the support, from where no ZMP brings it back (05_12 at 1.26 s: 19 cm out, fell at 1.96 s).
         `window`: the schedule's at t; True where the windows were changed."""
-        if (window is None or not math.isfinite(window.end) or window.end - t > self.options.transition
+        if (not self.options.gate_lift_offs or window is None or not math.isfinite(window.end)
+                or window.end - t > self.options.transition
                 or (schedule.frame, window.end) in self._committed
                 or any(c.start == window.end for c in schedule.cuts)):   # a slide starts: not a swing
             return False

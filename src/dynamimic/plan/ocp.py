@@ -45,8 +45,8 @@ class Weights:
     torque: float = 1e-4          # per (N·m)²
     cone: float = 1e3             # the wrench cone's barrier
     limits: float = 1e3           # the joint limits' barrier
-    swing: float = 1e3            # a swinging sole's position, per m²
-    landing: float = 1e2          # its orientation and velocity before landing
+    swing: float = 1e4            # a swinging sole's position, per m²
+    landing: float = 1e3          # its orientation and velocity before landing
     terminal: float = 10.0        # the last knot's state terms, × the running ones
 
 

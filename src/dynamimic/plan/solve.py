@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import crocoddyl
 import numpy as np
+import pinocchio as pin
 
 from ..control.balance import over_the_soles
 from ..control.contacts import flat_on_floor
@@ -31,6 +32,7 @@ COMMIT = 2.0       # s of them it keeps
 MAX_ITER = 40      # BoxFDDP iterations a window
 MAX_DEFECT = 1e-6  # the largest gap between shooting knots a window's answer may keep
 MAX_COST = 1e4     # a window's cost beyond this (its barriers broken: a fall) is no answer
+MAX_ROOT_ERROR = 0.5   # m: a plan whose root body strays this far from the reference's follows it no more
 START_BLEND = 0.5  # s: the reference starts at rest where the robot stands (targets.knot_targets)
 
 
@@ -83,6 +85,7 @@ def plan_motion(robot: RobotModel, reference: ReferenceMotion, duration: float |
                  "wall_s": round(time.perf_counter() - clock, 3),
                  "peak_memory_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1),
                  "contact_changes": contacts.changes}
+    _check_root(robot, plan)
     found = violations(robot, plan, margins)
     plan.info["violations"] = found
     plan.info["us_per_knot_iteration"] = round(sum(w["solve_s"] for w in windows) * 1e6 /
@@ -114,7 +117,7 @@ def _solve_windows(models: KnotModels, knots: int, start_q: np.ndarray, threads:
         started = time.perf_counter()
         converged = solver.solve(xs[first:last + 1], guess_us, MAX_ITER, False, 1e-9)
         elapsed = time.perf_counter() - started
-        _check_window(solver, first * DT, last * DT)
+        _check_window(solver, problem, first, last)
         xs[first:last + 1] = [np.array(x) for x in solver.xs]   # (kept to `keep`, the rest a guess)
         known = last
         us[first:last] = [np.array(u) for u in solver.us]
@@ -133,12 +136,31 @@ def _solve_windows(models: KnotModels, knots: int, start_q: np.ndarray, threads:
 
 
 
-def _check_window(solver, start: float, end: float) -> None:
+def _check_window(solver, problem, first: int, last: int) -> None:
     """A PlanError where a window's answer is no motion: shooting gaps left open, or a cost that the
-    barriers' breach dominates (the robot falls in the rollout)."""
-    gap = max(float(np.abs(f).max()) for f in solver.fs)
-    if gap > MAX_DEFECT or not np.isfinite(solver.cost) or solver.cost > MAX_COST:
-        raise PlanError(start, f"the optimisation over [{start:.2f}, {end:.2f}] s found no motion close to it "
-                        f"(cost {solver.cost:.3g} after {solver.iter} BoxFDDP iterations, shooting gaps up to "
-                        f"{gap:.2g}): the reference asks there for more than the robot's dynamics, contacts "
-                        "and limits allow")
+    barriers' breach dominates (the robot falls in the rollout); it names the knot of the largest gap or
+    running cost."""
+    gaps = np.array([np.abs(f).max() for f in solver.fs])
+    if gaps.max() <= MAX_DEFECT and np.isfinite(solver.cost) and solver.cost <= MAX_COST:
+        return
+    problem.calc(solver.xs, solver.us)
+    costs = np.array([d.cost for d in problem.runningDatas])
+    # the first knot whose running cost is over its share of MAX_COST (or the largest gap's)
+    over = np.flatnonzero(costs > MAX_COST / len(costs))
+    worst = int(np.argmax(gaps[1:])) if gaps.max() > MAX_DEFECT else int(over[0] if over.size else np.argmax(costs))
+    raise PlanError((first + worst) * DT, f"the optimisation over [{first * DT:.2f}, {last * DT:.2f}] s found no "
+                    f"motion close to it (cost {solver.cost:.3g} after {solver.iter} BoxFDDP iterations, shooting "
+                    f"gaps up to {gaps.max():.2g}; the cost is out of bounds from here): the reference asks for more than the "
+                    "robot's dynamics, contacts and limits allow")
+
+
+def _check_root(robot: RobotModel, plan: Plan) -> None:
+    """A PlanError where the root body (the mocap map's, the hips) is MAX_ROOT_ERROR from the reference's."""
+    root = next(link for link in robot.mocap_map if link.parent is None)
+    model, data = robot.model, robot.model.createData()
+    for k, q in enumerate(plan.q):
+        pin.framesForwardKinematics(model, data, q)
+        error = np.linalg.norm(data.oMf[root.frame_id].translation - plan.targets.positions[root.frame_id][k])
+        if error > MAX_ROOT_ERROR:
+            raise PlanError(plan.t[k], f"the robot's {root.frame} is {error:.2f} m from the reference's (at most "
+                            f"{MAX_ROOT_ERROR} m): the reference travels faster than the robot's steps can follow")

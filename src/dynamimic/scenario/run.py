@@ -56,7 +56,8 @@ class ScenarioRun:
 
 def _options(spec) -> DynamicsOptions:
     d = spec.dynamics
-    return DynamicsOptions(dt=d.dt, friction=d.friction, torque_limits=d.torque_limits, joint_limits=d.joint_limits)
+    return DynamicsOptions(dt=d.dt, friction=d.friction, torque_limits=d.torque_limits, joint_limits=d.joint_limits,
+                           gate_lift_offs=not d.plan)
 
 
 def base_stack(spec, robot, reference: ReferenceTrajectory) -> Stack:
