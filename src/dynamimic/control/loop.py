@@ -22,7 +22,7 @@ from .reference import ReferenceTrajectory
 from .stack import ContactSchedule, Stack, WhileSwinging
 from .steps import feasible_schedules
 from .swing import ORIENTATION, POSITION, SwingTask, SwingTrajectory
-from .tasks import ComTask, PostureTask, contiguous_index
+from .tasks import ComTask, OperationalTask, PostureTask, contiguous_index
 
 POSTURE_PRIORITY = 100.0
 # The COM over the soles first: a swing foot or a COM height out of reach must not drag it off (05_09's
@@ -35,6 +35,8 @@ BALANCE_PRIORITY = 60.0
 SWING_FOOT_PRIORITY = 61.0
 HEIGHT_PRIORITY = 62.0
 SWING_ORIENTATION_PRIORITY = 65.0
+BASE_ORIENTATION_PRIORITY = 66.0   # where a plan is tracked (add_base_orientation_task)
+BASE_ORIENTATION_PRIORITY = 66.0   # where a plan is tracked (add_base_orientation_task)
 
 MAX_SPEED = 50.0        # rad/s or m/s: beyond, the motion has diverged
 MIN_BASE_HEIGHT = 0.2   # m
@@ -169,7 +171,20 @@ def default_stack(robot: RobotModel, reference: ReferenceTrajectory, posture_kp:
     for schedule in schedules:
         add_swing_task(stack, robot, reference, schedule, schedules, swing_kp, swing_priority,
                        swing_orientation_priority)
+    if planned:
+        add_base_orientation_task(stack, robot, reference, posture_kp)
     return stack
+
+
+def add_base_orientation_task(stack: Stack, robot: RobotModel, reference: ReferenceTrajectory, kp: float,
+                              priority: float = BASE_ORIENTATION_PRIORITY) -> None:
+    """The root body's (the mocap map's root frame) roll, pitch and yaw follow the reference's. A plan
+    fixes them; the COM and the joints do not: on one sole nothing else holds the base, and tracking a
+    plan without it, the base turned 0.5 rad away in 1.7 s (05_02) while the COM stayed on its target."""
+    root = next(link for link in robot.mocap_map if link.parent is None)
+    reference.frame(root.frame_id)   # (its spline, made before the loop asks)
+    stack.add(OperationalTask(f"orientation:{root.frame}", root.frame_id, [0, 0, 0, 1, 1, 1],
+                              lambda t: reference.frame_state(root.frame_id, t), kp), priority)
 
 
 def contact_schedules(robot: RobotModel, reference: ReferenceTrajectory) -> list[ContactSchedule]:
@@ -187,17 +202,24 @@ def phase_schedules(robot: RobotModel, reference: ReferenceTrajectory) -> list[C
 
 def add_swing_task(stack: Stack, robot: RobotModel, reference: ReferenceTrajectory, schedule: ContactSchedule,
                    schedules: list[ContactSchedule], kp: float = 400.0, priority: float = SWING_FOOT_PRIORITY,
-                   orientation_priority: float = SWING_ORIENTATION_PRIORITY) -> None:
+                   orientation_priority: float = SWING_ORIENTATION_PRIORITY, planned: bool = False) -> None:
     """Track the sole's reference trajectory while it swings, stepping relative to the other soles of
-    `schedules` and landing at rest (swing.SwingTrajectory): its position at `priority`, its orientation
-    at `orientation_priority`. The tasks' window follows the stack's schedule during the run
-    (stack.WhileSwinging), since the inverse dynamics may delay a lift-off or a touch-down."""
+    `schedules` and landing at rest (swing.SwingTrajectory; a plan's sole as it is, `planned`): its
+    position at `priority`, its orientation at `orientation_priority`. The tasks' window follows the
+    stack's schedule during the run (stack.WhileSwinging), since the inverse dynamics may delay a
+    lift-off or a touch-down."""
     ws = schedule.windows
     if not ws or len(ws) > 1 or np.isfinite(ws[0].start) or np.isfinite(ws[-1].end):   # it ever swings
-        stance = {robot.frame_id(s.frame): s for s in schedules if s.frame != schedule.frame}
-        trajectory = SwingTrajectory(robot.frame_id(schedule.frame), schedule, reference, stance)
+        frame_id = robot.frame_id(schedule.frame)
         name, window = f"swing:{schedule.frame}", [WhileSwinging(stack, schedule.frame)]
         stack.tasks = [e for e in stack.tasks if not e.task.name.startswith(name)]
+        if planned:   # (a plan's swing steps where the robot's soles are, lands at rest, and moves the COM with it)
+            target = _frame_target(reference, frame_id)
+            stack.add(OperationalTask(name, frame_id, POSITION, target, kp), priority, window)
+            stack.add(OperationalTask(f"{name}:orientation", frame_id, ORIENTATION, target, kp), orientation_priority, window)
+            return
+        stance = {robot.frame_id(s.frame): s for s in schedules if s.frame != schedule.frame}
+        trajectory = SwingTrajectory(frame_id, schedule, reference, stance)
         stack.add(SwingTask(name, trajectory, POSITION, kp), priority, window)
         stack.add(SwingTask(f"{name}:orientation", trajectory, ORIENTATION, kp), orientation_priority, window)
 

@@ -30,7 +30,7 @@ def violations(robot, plan, margins) -> dict:
     mu = robot.friction
     limits = model.effortLimit[6:]
     worst = {"dynamics_residual_nm": (0.0, 0.0), "shooting_defect": (0.0, 0.0), "friction_n": (0.0, 0.0),
-             "centre_of_pressure_m": (0.0, 0.0), "torque_over_limit_nm": (0.0, 0.0),
+             "centre_of_pressure_nm": (0.0, 0.0), "torque_over_limit_nm": (0.0, 0.0),
              "joint_limit_rad": (0.0, 0.0), "velocity_limit_rads": (0.0, 0.0), "sole_drift_m": (0.0, 0.0)}
 
     def record(key, value, k):
@@ -52,8 +52,9 @@ def violations(robot, plan, margins) -> dict:
             f = plan.wrenches[k, j]
             record("friction_n", np.hypot(f[0], f[1]) - mu * f[2], k)   # the cone itself, μ of the YAML
             half = np.abs(contact.vertices[:, :2]).max(axis=0)
-            cop_out = max(abs(f[4]) - f[2] * half[0], abs(f[3]) - f[2] * half[1]) / max(f[2], 1e-9)
-            record("centre_of_pressure_m", cop_out, k)
+            # the moments beyond what the sole's rectangle can carry at this normal force: the centre of
+            # pressure outside the sole (N·m: well defined where the normal force vanishes)
+            record("centre_of_pressure_nm", max(abs(f[4]) - f[2] * half[0], abs(f[3]) - f[2] * half[1]), k)
             stance = next(s for s in plan.contacts.in_contact(k) if s.sole == j)
             record("sole_drift_m", np.linalg.norm(data.oMf[contact.frame_id].translation - stance.foothold.translation), k)
         tau = pin.rnea(model, data, q, v, a, fext)

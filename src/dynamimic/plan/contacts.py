@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
+from scipy.signal import butter, filtfilt
 
 from ..control.stack import ContactSchedule, Window
 from ..control.steps import MIN_SWING, feasible_schedules
@@ -37,6 +38,7 @@ MIN_DOUBLE_SUPPORT = 0.15   # s: another sole down this long before one lifts
 MAX_STEP = 0.55             # m: the largest distance between the two footholds (Talos' legs: ~0.9 m)
 MIN_WIDTH = 0.16            # m: a foothold at least this far on its own side of the other, sole axes
 MAX_YAW = 0.6               # rad: between the two footholds
+ANCHOR_HZ = 1.0             # the low-pass of the re-anchoring (ContactPlan.anchors)
 
 
 @dataclass(frozen=True)
@@ -47,6 +49,7 @@ class Stance:
     first: int         # knot of the landing (or 0)
     last: int          # knot of the lift-off (or the last knot)
     foothold: pin.SE3  # flat on z = 0
+    human: pin.SE3     # the reference's sole at the window's middle, put flat: where the human stood
 
 
 @dataclass
@@ -73,6 +76,29 @@ class ContactPlan:
     def next_stance(self, sole: int, k: int) -> Stance | None:
         """The sole's first stance after knot k, if any."""
         return next((s for s in self.stances[sole] if s.first > k), None)
+
+    def anchors(self) -> np.ndarray:
+        """(knots, 3): per knot the planar transform (x, y, yaw) that carries the human's world onto the
+        robot's: that of the stance on the floor (which takes its human foothold onto its planned one);
+        over a double support it goes linearly (yaw unwrapped) from the earlier stance's to the later
+        one's; then low-passed at ANCHOR_HZ. The reference re-anchored so stands on the robot's footholds:
+        a step the robot takes shorter, or turned less, moves the body with it."""
+        out = np.zeros((self.knots, 3))
+        for k in range(self.knots):
+            down = sorted(self.in_contact(k), key=lambda s: s.first)
+            if not down:
+                out[k] = out[k - 1] if k else 0.0
+                continue
+            older, newer = _planar(down[0].foothold * down[0].human.inverse()), _planar(down[-1].foothold * down[-1].human.inverse())
+            span = min(s.last for s in down[:-1]) - down[-1].first if len(down) > 1 else 0
+            share = (k - down[-1].first) / span if span > 0 else 1.0
+            newer[2] = older[2] + (newer[2] - older[2] + np.pi) % (2 * np.pi) - np.pi
+            out[k] = np.array(older) + share * (np.array(newer) - np.array(older))
+        out[:, 2] = np.unwrap(out[:, 2])
+        if self.knots > 12:   # a step moved by the plan moves the body over ~0.5 s, not in a double support
+            b, a = butter(2, ANCHOR_HZ * 2.0 * self.dt)
+            out = filtfilt(b, a, out, axis=0)
+        return out
 
     def contact_table(self) -> np.ndarray:
         """(knots, soles) bool: which soles are down at each knot."""
@@ -158,19 +184,24 @@ def _footholds(robot: RobotModel, stances: list[list[tuple[int, int]]], referenc
     placed: list[list[Stance]] = [[] for _ in stances]
     events = sorted((first, sole, last) for sole, per_sole in enumerate(stances) for first, last in per_sole)
     for first, sole, last in events:
+        pin.framesForwardKinematics(model, data, reference_q(0.5 * (first + last) * dt))
+        human = foothold = _flat(data.oMf[frame_ids[sole]])
         if first == 0:
             foothold = _flat(start[sole])
         else:
-            pin.framesForwardKinematics(model, data, reference_q(0.5 * (first + last) * dt))
-            foothold = _flat(data.oMf[frame_ids[sole]])
             other = _other_foothold(placed, sole, first)
             if other is not None:
                 foothold, why = _within_reach(foothold, other, left=_is_left(robot, sole))
                 if why:
                     changes.append({"sole": robot.contacts[sole].frame, "landing_s": round(first * dt, 4),
                                     "change": f"foothold moved: {why}"})
-        placed[sole].append(Stance(sole, first, last, foothold))
+        placed[sole].append(Stance(sole, first, last, foothold, human))
     return placed
+
+
+def _planar(M: pin.SE3) -> list[float]:
+    """[x, y, yaw] of a transform of the floor plane."""
+    return [float(M.translation[0]), float(M.translation[1]), float(pin.rpy.matrixToRpy(M.rotation)[2])]
 
 
 def _flat(M: pin.SE3) -> pin.SE3:

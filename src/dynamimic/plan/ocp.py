@@ -7,7 +7,7 @@ shooting, the defects closed by the solver), with the torque bounds of the URDF 
 control bounds (BoxFDDP). Its running cost, against the kinematic reference at that knot:
 
 * the world positions of the mapped bodies (the robot YAML's mocap map, its position weights), the soles
-  in contact left out (their contacts hold them);
+  left out (their contacts hold them, or their swing targets carry them);
 * the base's and the torso's orientation;
 * the posture toward q*, the velocities toward q̇*, the joint accelerations and the torques (smoothness);
 * each sole in contact: its wrench inside the cone of friction (μ × the stack's friction margin) and of
@@ -43,8 +43,8 @@ class Weights:
     velocity: float = 0.01        # per (rad/s)²
     acceleration: float = 1e-3    # per (rad/s²)²
     torque: float = 1e-4          # per (N·m)²
-    cone: float = 1e3             # the wrench cone's barrier
-    limits: float = 1e3           # the joint limits' barrier
+    cone: float = 10.0            # the wrench cone's barrier, per N²
+    limits: float = 1e4           # the joint limits' barrier, per rad² (or (rad/s)²)
     swing: float = 1e4            # a swinging sole's position, per m²
     landing: float = 1e3          # its orientation and velocity before landing
     terminal: float = 10.0        # the last knot's state terms, × the running ones
@@ -52,16 +52,20 @@ class Weights:
 
 @dataclass(frozen=True)
 class Margins:
-    """The margins the 1 kHz stack plans with (control.DynamicsOptions), so that it can track the plan."""
+    """The margins of the plan: those the 1 kHz stack plans with (control.DynamicsOptions), the sole's a
+    little wider. Its cone is a barrier, which the answer may graze: a plan whose centre of pressure sits
+    on the stack's edge (the human's weight forward: 05_02's first 3 s on the toes) asks the stack for
+    a ZMP it cannot give, and its COM task then swings the torso and arms to its torque limits."""
 
     torque: float = 0.9      # × the URDF's effort limits
-    friction: float = 0.7    # × μ
-    sole: float = 0.02       # m, each side of the sole
+    friction: float = 0.6    # × μ (the stack's 0.7)
+    sole: float = 0.035      # m, each side of the sole (the stack's 0.02)
     limit: float = 0.02      # rad, inside the joint position limits
 
 
 BAUMGARTE = np.array([100.0, 20.0])   # the contacts' position and velocity gains (1/s², 1/s)
 LANDING_KNOTS = 5                     # knots before a landing with the sole flat and at rest
+LANDING_GAIN = 10.0                   # and its position weighted this much more (it must meet its foothold)
 CLEARANCE = 0.03                      # m: the least height of a swing's middle
 
 
@@ -122,7 +126,7 @@ class KnotModels:
                                                                      self.nu, BAUMGARTE))
         costs = crocoddyl.CostModelSum(self.state, self.nu)
         scale = self.w.terminal if terminal else 1.0
-        self._reference_costs(costs, k, {s.sole for s in stances}, scale)
+        self._reference_costs(costs, k, scale)
         if not terminal:
             self._effort_costs(costs)
             for s in stances:
@@ -132,11 +136,11 @@ class KnotModels:
                     self._swing_costs(costs, sole, k)
         return crocoddyl.DifferentialActionModelContactFwdDynamics(self.state, self.actuation, contacts, costs, 0.0, True)
 
-    def _reference_costs(self, costs, k: int, down: set[int], scale: float) -> None:
+    def _reference_costs(self, costs, k: int, scale: float) -> None:
         st, nu, tg = self.state, self.nu, self.targets
-        down_frames = {self.robot.contacts[s].frame_id for s in down}
+        soles = {c.frame_id for c in self.robot.contacts}   # (held by their contacts, or their swing targets)
         for fid, weight in self.bodies:
-            if fid not in down_frames:
+            if fid not in soles:
                 r = crocoddyl.ResidualModelFrameTranslation(st, fid, tg.positions[fid][k], nu)
                 costs.addCost(f"body:{self.robot.model.frames[fid].name}", crocoddyl.CostModelResidual(st, r),
                               scale * self.w.bodies * weight)
@@ -171,7 +175,8 @@ class KnotModels:
         st, nu, contact = self.state, self.nu, self.robot.contacts[sole]
         position, rotation, landing = swing_target(self.plan, self.targets, sole, contact.frame_id, k)
         r = crocoddyl.ResidualModelFrameTranslation(st, contact.frame_id, position, nu)
-        costs.addCost(f"swing:{contact.frame}", crocoddyl.CostModelResidual(st, r), self.w.swing)
+        costs.addCost(f"swing:{contact.frame}", crocoddyl.CostModelResidual(st, r),
+                      self.w.swing * (LANDING_GAIN if landing else 1.0))
         r = crocoddyl.ResidualModelFrameRotation(st, contact.frame_id, rotation, nu)
         costs.addCost(f"swing-orientation:{contact.frame}", crocoddyl.CostModelResidual(st, r),
                       self.w.landing if landing else self.w.landing * 0.1)

@@ -30,9 +30,11 @@ DT = 0.01          # s between knots
 WINDOW = 2.5       # s of knots a window solves
 COMMIT = 2.0       # s of them it keeps
 MAX_ITER = 40      # BoxFDDP iterations a window
+RETRY_ITER = 60    # and more where its answer is no motion yet (_acceptable)
 MAX_DEFECT = 1e-6  # the largest gap between shooting knots a window's answer may keep
 MAX_COST = 1e4     # a window's cost beyond this (its barriers broken: a fall) is no answer
 MAX_ROOT_ERROR = 0.5   # m: a plan whose root body strays this far from the reference's follows it no more
+GUESS_FADE = 0.2   # s (_guess)
 START_BLEND = 0.5  # s: the reference starts at rest where the robot stands (targets.knot_targets)
 
 
@@ -73,7 +75,8 @@ def plan_motion(robot: RobotModel, reference: ReferenceMotion, duration: float |
     contacts = make_contact_plan(robot, schedules, reference_q, DT, knots, start_q)
     contacts.changes[:0] = grounding
     frames = sorted({link.frame_id for link in robot.mocap_map} | {c.frame_id for c in robot.contacts})
-    targets = knot_targets(robot, reference_q, np.arange(knots) * DT, start_q, START_BLEND, frames, frames)
+    targets = knot_targets(robot, reference_q, np.arange(knots) * DT, start_q, START_BLEND, frames, frames,
+                           contacts.anchors())
     models = KnotModels(robot, contacts, targets, weights, margins)
     xs, us, a, wrenches, windows = _solve_windows(models, knots, start_q, threads)
     X = np.array(xs)
@@ -96,7 +99,7 @@ def plan_motion(robot: RobotModel, reference: ReferenceMotion, duration: float |
 def _solve_windows(models: KnotModels, knots: int, start_q: np.ndarray, threads: int):
     """BoxFDDP over each window in turn (the module's doc); the stitched xs (knots) and us (knots − 1)."""
     nv = models.robot.nv
-    xs = [np.concatenate([start_q, np.zeros(nv)])] * knots   # (beyond the last window's answer: its last state, held)
+    xs = [np.concatenate([start_q, np.zeros(nv)])] * knots   # (beyond the last window's answer: _guess)
     us: list[np.ndarray | None] = [None] * (knots - 1)
     a = np.zeros((knots - 1, nv))
     wrenches = np.zeros((knots - 1, len(models.robot.contacts), 6))
@@ -106,16 +109,20 @@ def _solve_windows(models: KnotModels, knots: int, start_q: np.ndarray, threads:
     while first < knots - 1:
         last = min(first + window, knots - 1)
         keep = last if last == knots - 1 else first + commit
-        xs[known + 1:last + 1] = [xs[known]] * (last - known)
+        xs[known + 1:last + 1] = _guess(models, xs[known], known, range(known + 1, last + 1))
         problem = crocoddyl.ShootingProblem(xs[first], [models.running(k) for k in range(first, last)],
                                             models.terminal(last))
         problem.nthreads = threads
         guess_us = list(problem.quasiStatic(xs[first:last]))
-        guess_us = [u if u is not None else g for u, g in zip(us[first:last], guess_us)]
+        guess_us = [u if u is not None else np.clip(g, *models.u_bounds) for u, g in zip(us[first:last], guess_us)]
         solver = crocoddyl.SolverBoxFDDP(problem)
         solver.th_stop = 1e-5 * (last - first)
         started = time.perf_counter()
         converged = solver.solve(xs[first:last + 1], guess_us, MAX_ITER, False, 1e-9)
+        retried = not _acceptable(solver)
+        if retried:   # again from there, regularised from the start: a guess far off wastes the first
+            # iterations raising the regularisation, or ends them at its ceiling
+            converged = solver.solve(list(solver.xs), list(solver.us), RETRY_ITER, False, 1.0)
         elapsed = time.perf_counter() - started
         _check_window(solver, problem, first, last)
         xs[first:last + 1] = [np.array(x) for x in solver.xs]   # (kept to `keep`, the rest a guess)
@@ -128,7 +135,8 @@ def _solve_windows(models: KnotModels, knots: int, start_q: np.ndarray, threads:
             for name, c in data.multibody.contacts.contacts.todict().items():
                 wrenches[k, soles.index(name)] = c.f.vector
         report.append({"start_s": round(first * DT, 3), "end_s": round(last * DT, 3), "knots": last - first,
-                       "iterations": int(solver.iter), "converged": bool(converged),
+                       "iterations": int(solver.iter) + (MAX_ITER if retried else 0), "converged": bool(converged),
+                       "retried": retried,
                        "cost": float(solver.cost), "solve_s": round(elapsed, 3)})
         first = keep
         del solver, problem   # (before the next window's models are made: the peak memory is one window's)
@@ -136,13 +144,33 @@ def _solve_windows(models: KnotModels, knots: int, start_q: np.ndarray, threads:
 
 
 
+def _guess(models: KnotModels, x_known: np.ndarray, known: int, knots) -> list[np.ndarray]:
+    """States past the last answer (knot `known`): its configuration moved as the reference moves from
+    there (q_known ⊕ (q*_k ⊖ q*_known)), at the reference's velocities plus the answer's difference
+    from them at `known`, fading over GUESS_FADE s. The reference itself is no guess there (a pose over
+    no support: its quasi-static torques break every cone), nor is the last state held (a moving state
+    stopped dead), and a velocity that jumps at `known` (05_02's leap: 6 against 10 rad/s) is a gap the
+    solver's first iterations cannot close."""
+    model, targets, nq = models.robot.model, models.targets, models.robot.nq
+    q_known, v_offset = x_known[:nq], x_known[nq:] - targets.v[known]
+    fade = int(round(GUESS_FADE / DT))
+    return [np.concatenate([pin.integrate(model, q_known, pin.difference(model, targets.q[known], targets.q[k])),
+                            targets.v[k] + max(0.0, 1.0 - (k - known) / fade) * v_offset]) for k in knots]
+
+
+def _acceptable(solver) -> bool:
+    """Whether an answer is a motion: its shooting gaps closed, its cost not dominated by broken barriers
+    (the robot falling in the rollout)."""
+    gap = max(float(np.abs(f).max()) for f in solver.fs)
+    return gap <= MAX_DEFECT and bool(np.isfinite(solver.cost)) and solver.cost <= MAX_COST
+
+
 def _check_window(solver, problem, first: int, last: int) -> None:
-    """A PlanError where a window's answer is no motion: shooting gaps left open, or a cost that the
-    barriers' breach dominates (the robot falls in the rollout); it names the knot of the largest gap or
-    running cost."""
-    gaps = np.array([np.abs(f).max() for f in solver.fs])
-    if gaps.max() <= MAX_DEFECT and np.isfinite(solver.cost) and solver.cost <= MAX_COST:
+    """A PlanError where a window's answer is no motion (_acceptable); it names the first knot whose
+    running cost is out of bounds, or that of the largest gap."""
+    if _acceptable(solver):
         return
+    gaps = np.array([np.abs(f).max() for f in solver.fs])
     problem.calc(solver.xs, solver.us)
     costs = np.array([d.cost for d in problem.runningDatas])
     # the first knot whose running cost is over its share of MAX_COST (or the largest gap's)

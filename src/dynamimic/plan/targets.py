@@ -29,10 +29,12 @@ class KnotTargets:
 
 
 def knot_targets(robot: RobotModel, reference_q, times: np.ndarray, start_q: np.ndarray, start_blend: float,
-                 position_frames: list[int], rotation_frames: list[int]) -> KnotTargets:
-    """`reference_q(t)` gives q*(t) on the manifold; `times` the knots' instants."""
+                 position_frames: list[int], rotation_frames: list[int], anchors: np.ndarray) -> KnotTargets:
+    """`reference_q(t)` gives q*(t) on the manifold; `times` the knots' instants; `anchors` (knots, 3) the
+    planar transform (x, y, yaw) that carries the reference onto the robot's footholds at each knot
+    (ContactPlan.anchors)."""
     model, data = robot.model, robot.model.createData()
-    q = np.array([reference_q(t) for t in times])
+    q = np.array([_anchored(reference_q(t), anchor) for t, anchor in zip(times, anchors)])
     for k, t in enumerate(times):
         if t < start_blend:
             q[k] = pin.interpolate(model, start_q, q[k], float(min_jerk(t / start_blend, start_blend)[0]))
@@ -52,6 +54,15 @@ def knot_targets(robot: RobotModel, reference_q, times: np.ndarray, start_q: np.
         for f in rotation_frames:
             rotations[f][k] = data.oMf[f].rotation
     return KnotTargets(np.asarray(times), q, v, positions, rotations)
+
+
+def _anchored(q: np.ndarray, anchor: np.ndarray) -> np.ndarray:
+    """q with its free flyer carried by the planar transform (x, y, yaw)."""
+    T = pin.SE3(pin.rpy.rpyToMatrix(0.0, 0.0, anchor[2]), np.array([anchor[0], anchor[1], 0.0]))
+    base = T * pin.XYZQUATToSE3(q[:7])
+    q = q.copy()
+    q[:7] = pin.SE3ToXYZQUAT(base)
+    return q
 
 
 def manifold_sampler(robot: RobotModel, t: np.ndarray, q: np.ndarray):
