@@ -35,7 +35,7 @@ from ..robot.model import RobotModel
 
 LIFTED = 0.08               # m: a reference sole this high is off the floor
 MIN_DOUBLE_SUPPORT = 0.15   # s: another sole down this long before one lifts
-MAX_STEP = 0.55             # m: the largest distance between the two footholds (Talos' legs: ~0.9 m)
+MAX_STEP = 0.40             # m: the largest distance between the two footholds (Talos' legs: ~0.9 m)
 MIN_WIDTH = 0.16            # m: a foothold at least this far on its own side of the other, sole axes
 MAX_YAW = 0.6               # rad: between the two footholds
 ANCHOR_HZ = 1.0             # the low-pass of the re-anchoring (ContactPlan.anchors)

@@ -63,9 +63,9 @@ class Margins:
     limit: float = 0.02      # rad, inside the joint position limits
 
 
-BAUMGARTE = np.array([100.0, 20.0])   # the contacts' position and velocity gains (1/s², 1/s)
+BAUMGARTE = np.array([50.0, 14.0])   # the contacts' position and velocity gains (1/s², 1/s)
 LANDING_KNOTS = 5                     # knots before a landing with the sole flat and at rest
-LANDING_GAIN = 10.0                   # and its position weighted this much more (it must meet its foothold)
+LANDING_GAIN = 100.0                  # and its position weighted this much more (it must meet its foothold)
 CLEARANCE = 0.03                      # m: the least height of a swing's middle
 
 
@@ -186,10 +186,12 @@ class KnotModels:
 
 
 def swing_target(plan: ContactPlan, targets: KnotTargets, sole: int, frame_id: int, k: int):
-    """(position, rotation, landing) of a sole off the floor at knot k: the reference's sole carried by an
-    offset that goes (minimum jerk) from putting it at the foothold it lifted from to putting it at the
-    one it lands in, at least CLEARANCE high in its middle; its rotation from the one foothold's to the
-    other's; `landing` over the last LANDING_KNOTS knots (flat and at rest there)."""
+    """(position, rotation, landing) of a sole off the floor at knot k: the reference's sole carried by
+    the offset that puts it on the foothold it lifted from, going (minimum jerk s) to the foothold it
+    lands in, (1 − s)(x*_k + o) + s x_landing, so that it arrives there at rest whatever the human's foot
+    still does (a captured foot lands at 0.5-0.9 m/s); at least CLEARANCE high in its middle; its rotation
+    from the one foothold's to the other's; `landing` over the last LANDING_KNOTS knots (flat and at rest
+    there)."""
     lifted, lands = plan.swing(sole, k) or (None, plan.next_stance(sole, k))
     reference = targets.positions[frame_id]
     a = lifted.last if lifted else 0   # a sole up from the start follows the reference from there
@@ -198,10 +200,9 @@ def swing_target(plan: ContactPlan, targets: KnotTargets, sole: int, frame_id: i
     if lands is None:
         return reference[k] + start, here, False
     b = lands.first
-    end = lands.foothold.translation - reference[b]
     u = (k - a) / (b - a)
     s = float(min_jerk(u, 1.0)[0])
-    position = reference[k] + start + s * (end - start)
+    position = (1.0 - s) * (reference[k] + start) + s * lands.foothold.translation
     position[2] = max(position[2], CLEARANCE * 4.0 * u * (1.0 - u))
     rotation = here @ pin.exp3(s * pin.log3(here.T @ lands.foothold.rotation))
     return position, rotation, b - k <= LANDING_KNOTS

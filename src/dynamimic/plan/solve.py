@@ -23,7 +23,7 @@ from ..retarget.solver import ReferenceMotion
 from ..robot.model import RobotModel
 from .check import PlanError, violations
 from .contacts import ContactPlan, grounded_schedules, make_contact_plan
-from .ocp import KnotModels, Margins, Weights
+from .ocp import LOCAL, KnotModels, Margins, Weights
 from .targets import KnotTargets, knot_targets, manifold_sampler
 
 DT = 0.01          # s between knots
@@ -35,6 +35,7 @@ MAX_DEFECT = 1e-6  # the largest gap between shooting knots a window's answer ma
 MAX_COST = 1e4     # a window's cost beyond this (its barriers broken: a fall) is no answer
 MAX_ROOT_ERROR = 0.5   # m: a plan whose root body strays this far from the reference's follows it no more
 GUESS_FADE = 0.2   # s (_guess)
+GUESS_CONTACT = 0.1   # s (_guess)
 START_BLEND = 0.5  # s: the reference starts at rest where the robot stands (targets.knot_targets)
 
 
@@ -145,17 +146,36 @@ def _solve_windows(models: KnotModels, knots: int, start_q: np.ndarray, threads:
 
 
 def _guess(models: KnotModels, x_known: np.ndarray, known: int, knots) -> list[np.ndarray]:
-    """States past the last answer (knot `known`): its configuration moved as the reference moves from
-    there (q_known ⊕ (q*_k ⊖ q*_known)), at the reference's velocities plus the answer's difference
-    from them at `known`, fading over GUESS_FADE s. The reference itself is no guess there (a pose over
-    no support: its quasi-static torques break every cone), nor is the last state held (a moving state
-    stopped dead), and a velocity that jumps at `known` (05_02's leap: 6 against 10 rad/s) is a gap the
-    solver's first iterations cannot close."""
-    model, targets, nq = models.robot.model, models.targets, models.robot.nq
-    q_known, v_offset = x_known[:nq], x_known[nq:] - targets.v[known]
+    """States past the last answer (knot `known`), knot after knot from there: the reference's velocity,
+    changed the least (in the velocity metric) so that the soles on the floor at that knot move toward
+    their footholds (closing their error over GUESS_CONTACT s) and no faster, integrated; the answer's
+    difference from the reference's velocity at `known` fading over GUESS_FADE s. The reference itself
+    is no guess there (a pose over no support: its quasi-static torques break every cone), nor the last
+    state held (a moving state stopped dead), nor the reference's moves applied to the robot (05_02's
+    leap carried the stance soles 40 cm off their footholds: the contacts' Baumgarte terms then asked
+    for tens of m/s², and BoxFDDP never left that guess)."""
+    robot, targets, contacts = models.robot, models.targets, models.plan
+    model, data, nq = robot.model, robot.model.createData(), robot.nq
+    q, v_offset = x_known[:nq].copy(), x_known[nq:] - targets.v[known]
     fade = int(round(GUESS_FADE / DT))
-    return [np.concatenate([pin.integrate(model, q_known, pin.difference(model, targets.q[known], targets.q[k])),
-                            targets.v[k] + max(0.0, 1.0 - (k - known) / fade) * v_offset]) for k in knots]
+    out = []
+    for k in knots:
+        v = targets.v[k] + max(0.0, 1.0 - (k - known) / fade) * v_offset
+        stances = contacts.in_contact(k)
+        if stances:
+            pin.computeJointJacobians(model, data, q)
+            pin.updateFramePlacements(model, data)
+            J, want = [], []
+            for stance in stances:
+                frame_id = robot.contacts[stance.sole].frame_id
+                J.append(pin.getFrameJacobian(model, data, frame_id, LOCAL))
+                want.append(-pin.log6(stance.foothold.inverse() * data.oMf[frame_id]).vector / GUESS_CONTACT)
+            J = np.vstack(J)
+            v = v + np.linalg.lstsq(J, np.concatenate(want) - J @ v, rcond=1e-6)[0]
+        q = pin.integrate(model, q, v * DT)
+        q[7:] = np.clip(q[7:], robot.q_lower[7:], robot.q_upper[7:])
+        out.append(np.concatenate([q, v]))
+    return out
 
 
 def _acceptable(solver) -> bool:
