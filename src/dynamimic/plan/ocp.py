@@ -41,12 +41,12 @@ class Weights:
     orientation: float = 10.0     # base and torso, per rad²
     posture: float = 1.0          # per rad²
     velocity: float = 0.01        # per (rad/s)²
-    acceleration: float = 1e-3    # per (rad/s²)²
+    acceleration: float = 1e-2    # per (rad/s²)²
     torque: float = 1e-4          # per (N·m)²
     cone: float = 10.0            # the wrench cone's barrier, per N²
     limits: float = 1e4           # the joint limits' barrier, per rad² (or (rad/s)²)
     swing: float = 1e4            # a swinging sole's position, per m²
-    landing: float = 1e3          # its orientation and velocity before landing
+    landing: float = 1e4          # its orientation and velocity before landing
     terminal: float = 10.0        # the last knot's state terms, × the running ones
 
 
@@ -57,7 +57,7 @@ class Margins:
     on the stack's edge (the human's weight forward: 05_02's first 3 s on the toes) asks the stack for
     a ZMP it cannot give, and its COM task then swings the torso and arms to its torque limits."""
 
-    torque: float = 0.9      # × the URDF's effort limits
+    torque: float = 0.8      # × the URDF's effort limits (the stack's 0.9: its headroom to track)
     friction: float = 0.6    # × μ (the stack's 0.7)
     sole: float = 0.035      # m, each side of the sole (the stack's 0.02)
     limit: float = 0.02      # rad, inside the joint position limits

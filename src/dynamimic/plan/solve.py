@@ -27,8 +27,8 @@ from .ocp import LOCAL, KnotModels, Margins, Weights
 from .targets import KnotTargets, knot_targets, manifold_sampler
 
 DT = 0.01          # s between knots
-WINDOW = 2.5       # s of knots a window solves
-COMMIT = 2.0       # s of them it keeps
+WINDOW = 2.0       # s of knots a window solves
+COMMIT = 1.0       # s of them it keeps
 MAX_ITER = 40      # BoxFDDP iterations a window
 RETRY_ITER = 60    # and more where its answer is no motion yet (_acceptable)
 MAX_DEFECT = 1e-6  # the largest gap between shooting knots a window's answer may keep
