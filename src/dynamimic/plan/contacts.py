@@ -39,6 +39,7 @@ MAX_STEP = 0.40             # m: the largest distance between the two footholds 
 MIN_WIDTH = 0.16            # m: a foothold at least this far on its own side of the other, sole axes
 MAX_YAW = 0.6               # rad: between the two footholds
 ANCHOR_HZ = 1.0             # the low-pass of the re-anchoring (ContactPlan.anchors)
+MAX_SLIDE = 0.6             # m: a reference sole travelling this far in one planned stance is a step not taken
 
 
 @dataclass(frozen=True)
@@ -49,7 +50,6 @@ class Stance:
     first: int         # knot of the landing (or 0)
     last: int          # knot of the lift-off (or the last knot)
     foothold: pin.SE3  # flat on z = 0
-    human: pin.SE3     # the reference's sole at the window's middle, put flat: where the human stood
 
 
 @dataclass
@@ -57,6 +57,7 @@ class ContactPlan:
     dt: float
     knots: int                                  # knots 0..knots-1
     stances: list[list[Stance]]                 # per sole, in time order
+    human_soles: list[list[pin.SE3]]            # per knot, per sole: the reference's, flat
     changes: list[dict] = field(default_factory=list)
 
     def in_contact(self, k: int) -> list[Stance]:
@@ -79,17 +80,19 @@ class ContactPlan:
 
     def anchors(self) -> np.ndarray:
         """(knots, 3): per knot the planar transform (x, y, yaw) that carries the human's world onto the
-        robot's: that of the stance on the floor (which takes its human foothold onto its planned one);
-        over a double support it goes linearly (yaw unwrapped) from the earlier stance's to the later
-        one's; then low-passed at ANCHOR_HZ. The reference re-anchored so stands on the robot's footholds:
-        a step the robot takes shorter, or turned less, moves the body with it."""
+        robot's: the one that takes the reference's sole (flat) onto its foothold, for the stance on the
+        floor; over a double support it goes linearly (yaw unwrapped) from the earlier stance's to the
+        later one's; then low-passed at ANCHOR_HZ. The reference re-anchored so stands on the robot's
+        footholds: a step that the robot takes shorter, or turned less, moves the body with it, and where
+        the robot keeps a sole down that the human moves (a swing dropped, the jump's flight) the body
+        moves with the human's foot, not away from the robot's."""
         out = np.zeros((self.knots, 3))
         for k in range(self.knots):
             down = sorted(self.in_contact(k), key=lambda s: s.first)
             if not down:
                 out[k] = out[k - 1] if k else 0.0
                 continue
-            older, newer = _planar(down[0].foothold * down[0].human.inverse()), _planar(down[-1].foothold * down[-1].human.inverse())
+            older, newer = (_planar(s.foothold * self.human_soles[k][s.sole].inverse()) for s in (down[0], down[-1]))
             span = min(s.last for s in down[:-1]) - down[-1].first if len(down) > 1 else 0
             share = (k - down[-1].first) / span if span > 0 else 1.0
             newer[2] = older[2] + (newer[2] - older[2] + np.pi) % (2 * np.pi) - np.pi
@@ -99,6 +102,20 @@ class ContactPlan:
             b, a = butter(2, ANCHOR_HZ * 2.0 * self.dt)
             out = filtfilt(b, a, out, axis=0)
         return out
+
+    def human_slide(self) -> tuple[float, int, int] | None:
+        """(how far, knot, sole) where the reference's sole travels furthest (x-y) from where it stood at
+        the start of a stance of the plan, if that is over MAX_SLIDE: a step the robot cannot take (a
+        swing too short, or a flight) that carries the human somewhere the robot's feet do not go."""
+        worst = None
+        for per_sole in self.stances:
+            for s in per_sole:
+                start = self.human_soles[s.first][s.sole].translation[:2]
+                for k in range(s.first, s.last + 1):
+                    d = float(np.linalg.norm(self.human_soles[k][s.sole].translation[:2] - start))
+                    if d > MAX_SLIDE and (worst is None or d > worst[0]):
+                        worst = (d, k, s.sole)
+        return worst
 
     def contact_table(self) -> np.ndarray:
         """(knots, soles) bool: which soles are down at each knot."""
@@ -152,7 +169,16 @@ def make_contact_plan(robot: RobotModel, schedules: list[ContactSchedule], refer
                 per_sole.append((first, last))
         stances.append(per_sole)
     placed = _footholds(robot, stances, reference_q, dt, start_q, changes)
-    return ContactPlan(dt, knots, placed, changes)
+    return ContactPlan(dt, knots, placed, _human_soles(robot, reference_q, dt, knots), changes)
+
+
+def _human_soles(robot: RobotModel, reference_q, dt: float, knots: int) -> list[list[pin.SE3]]:
+    model, data = robot.model, robot.model.createData()
+    out = []
+    for k in range(knots):
+        pin.framesForwardKinematics(model, data, reference_q(k * dt))
+        out.append([_flat(data.oMf[c.frame_id]) for c in robot.contacts])
+    return out
 
 
 def _no_flight(windows: list[list[Window]], frames: list[str], changes: list[dict]) -> list[list[Window]]:
@@ -185,7 +211,7 @@ def _footholds(robot: RobotModel, stances: list[list[tuple[int, int]]], referenc
     events = sorted((first, sole, last) for sole, per_sole in enumerate(stances) for first, last in per_sole)
     for first, sole, last in events:
         pin.framesForwardKinematics(model, data, reference_q(0.5 * (first + last) * dt))
-        human = foothold = _flat(data.oMf[frame_ids[sole]])
+        foothold = _flat(data.oMf[frame_ids[sole]])
         if first == 0:
             foothold = _flat(start[sole])
         else:
@@ -195,7 +221,7 @@ def _footholds(robot: RobotModel, stances: list[list[tuple[int, int]]], referenc
                 if why:
                     changes.append({"sole": robot.contacts[sole].frame, "landing_s": round(first * dt, 4),
                                     "change": f"foothold moved: {why}"})
-        placed[sole].append(Stance(sole, first, last, foothold, human))
+        placed[sole].append(Stance(sole, first, last, foothold))
     return placed
 
 

@@ -22,7 +22,7 @@ from ..control.contacts import flat_on_floor
 from ..retarget.solver import ReferenceMotion
 from ..robot.model import RobotModel
 from .check import PlanError, violations
-from .contacts import ContactPlan, grounded_schedules, make_contact_plan
+from .contacts import MAX_SLIDE, ContactPlan, grounded_schedules, make_contact_plan
 from .ocp import LOCAL, KnotModels, Margins, Weights
 from .targets import KnotTargets, knot_targets, manifold_sampler
 
@@ -33,7 +33,7 @@ MAX_ITER = 40      # BoxFDDP iterations a window
 RETRY_ITER = 60    # and more where its answer is no motion yet (_acceptable)
 MAX_DEFECT = 1e-6  # the largest gap between shooting knots a window's answer may keep
 MAX_COST = 1e4     # a window's cost beyond this (its barriers broken: a fall) is no answer
-MAX_ROOT_ERROR = 0.5   # m: a plan whose root body strays this far from the reference's follows it no more
+MAX_ROOT_ERROR = 0.5   # m: a plan whose root body strays this far (x-y) from the reference's follows it no more
 GUESS_FADE = 0.2   # s (_guess)
 GUESS_CONTACT = 0.1   # s (_guess)
 START_BLEND = 0.5  # s: the reference starts at rest where the robot stands (targets.knot_targets)
@@ -75,6 +75,12 @@ def plan_motion(robot: RobotModel, reference: ReferenceMotion, duration: float |
     start_q = over_the_soles(robot, flat_on_floor(robot, reference_q(0.0), down), down)
     contacts = make_contact_plan(robot, schedules, reference_q, DT, knots, start_q)
     contacts.changes[:0] = grounding
+    slide = contacts.human_slide()
+    if slide is not None:
+        distance, k, sole = slide
+        raise PlanError(k * DT, f"the reference's {robot.contacts[sole].frame} has travelled {distance:.2f} m while the "
+                        f"robot must keep it down (more than {MAX_SLIDE} m: a step too short or too fast to take, "
+                        "or a flight, carries the human where the robot's feet cannot follow)")
     frames = sorted({link.frame_id for link in robot.mocap_map} | {c.frame_id for c in robot.contacts})
     targets = knot_targets(robot, reference_q, np.arange(knots) * DT, start_q, START_BLEND, frames, frames,
                            contacts.anchors())
@@ -203,12 +209,13 @@ def _check_window(solver, problem, first: int, last: int) -> None:
 
 
 def _check_root(robot: RobotModel, plan: Plan) -> None:
-    """A PlanError where the root body (the mocap map's, the hips) is MAX_ROOT_ERROR from the reference's."""
+    """A PlanError where the root body (the mocap map's, the hips) is MAX_ROOT_ERROR from the reference's
+    on the floor's plane (in height a jump's flight is followed as far as a sole kept down allows)."""
     root = next(link for link in robot.mocap_map if link.parent is None)
     model, data = robot.model, robot.model.createData()
     for k, q in enumerate(plan.q):
         pin.framesForwardKinematics(model, data, q)
-        error = np.linalg.norm(data.oMf[root.frame_id].translation - plan.targets.positions[root.frame_id][k])
+        error = np.linalg.norm((data.oMf[root.frame_id].translation - plan.targets.positions[root.frame_id][k])[:2])
         if error > MAX_ROOT_ERROR:
             raise PlanError(plan.t[k], f"the robot's {root.frame} is {error:.2f} m from the reference's (at most "
                             f"{MAX_ROOT_ERROR} m): the reference travels faster than the robot's steps can follow")
