@@ -256,13 +256,14 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from .control.loop import DivergenceError
     from .physics.video import RenderingUnavailable
+    from .plan import PlanError
 
     try:
         args.func(args)
     except InputError as e:
         print(f"dynamimic: error: {e}", file=sys.stderr)
         return 2
-    except DivergenceError as e:
+    except (DivergenceError, PlanError) as e:
         print(f"dynamimic: error: {e}; no motion.npz written", file=sys.stderr)
         return 3
     except RenderingUnavailable as e:
