@@ -36,7 +36,6 @@ SWING_FOOT_PRIORITY = 61.0
 HEIGHT_PRIORITY = 62.0
 SWING_ORIENTATION_PRIORITY = 65.0
 BASE_ORIENTATION_PRIORITY = 66.0   # where a plan is tracked (add_base_orientation_task)
-BASE_ORIENTATION_PRIORITY = 66.0   # where a plan is tracked (add_base_orientation_task)
 
 MAX_SPEED = 50.0        # rad/s or m/s: beyond, the motion has diverged
 MIN_BASE_HEIGHT = 0.2   # m
@@ -146,8 +145,12 @@ def default_stack(robot: RobotModel, reference: ReferenceTrajectory, posture_kp:
     swing trajectory (swing.py), the COM height (the reference's), the swinging soles' orientation.
     `balance_kp = 0` leaves the
     balance and height out (the paper's stack). `groups` overrides (priority, kp) of some groups'
-    posture (None: keep)."""
-    schedules = contact_schedules(robot, reference)
+    posture (None: keep). `planned`: the reference is a plan (dynamimic.plan), consistent with the
+    dynamics and contacts: its contact phases are kept as they are, the balance follows its COM, the
+    swing soles its soles, a task holds the base's orientation on its, and the posture adds its q̈* as a
+    feed-forward."""
+    schedules = phase_schedules(robot, reference) if planned else contact_schedules(robot, reference)
+    feedforward = feedforward or planned
     stack = Stack(schedules)
     # One posture task per (priority, kp) of the groups, over their joints in the groups' order: groups
     # of one priority share a level anyway (the same rows), and one task makes them in one pass, where
@@ -170,7 +173,7 @@ def default_stack(robot: RobotModel, reference: ReferenceTrajectory, posture_kp:
         stack.add(ComTask("height:com", [0, 0, 1], height_target(reference, z_shift), balance_kp), height_priority)
     for schedule in schedules:
         add_swing_task(stack, robot, reference, schedule, schedules, swing_kp, swing_priority,
-                       swing_orientation_priority)
+                       swing_orientation_priority, planned)
     if planned:
         add_base_orientation_task(stack, robot, reference, posture_kp)
     return stack
@@ -182,9 +185,14 @@ def add_base_orientation_task(stack: Stack, robot: RobotModel, reference: Refere
     fixes them; the COM and the joints do not: on one sole nothing else holds the base, and tracking a
     plan without it, the base turned 0.5 rad away in 1.7 s (05_02) while the COM stayed on its target."""
     root = next(link for link in robot.mocap_map if link.parent is None)
-    reference.frame(root.frame_id)   # (its spline, made before the loop asks)
-    stack.add(OperationalTask(f"orientation:{root.frame}", root.frame_id, [0, 0, 0, 1, 1, 1],
-                              lambda t: reference.frame_state(root.frame_id, t), kp), priority)
+    stack.add(OperationalTask(f"orientation:{root.frame}", root.frame_id, ORIENTATION,
+                              _frame_target(reference, root.frame_id), kp), priority)
+
+
+def _frame_target(reference: ReferenceTrajectory, frame_id: int):
+    """t -> (x_o, ẋ_o, ẍ_o) of a frame of the reference (its spline made now, before the loop asks)."""
+    reference.frame(frame_id)
+    return lambda t: reference.frame_state(frame_id, t)
 
 
 def contact_schedules(robot: RobotModel, reference: ReferenceTrajectory) -> list[ContactSchedule]:

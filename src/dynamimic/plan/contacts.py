@@ -6,6 +6,8 @@ knots (every `dt` s):
 * grounding: a sole is down only where the reference's sole is also within LIFTED of the floor (the
   retargeting calls a foot down near its lowest height of the surrounding 2 s: 05_02 holds its left
   foot 12 cm up and behind for 3 s, "in contact"; grounded_schedules);
+* the start: a sole whose first landing falls within the start blend is down from the start
+  (down_from_the_start);
 * timing: a sole lifts only once another has been down MIN_DOUBLE_SUPPORT s, and a swing shorter than
   MIN_SWING s is dropped (control.steps.feasible_schedules, with the planner's shorter weight shift: the
   optimisation moves the weight itself, where the reactive balance needs 0.6 s); a swing that would
@@ -58,6 +60,7 @@ class ContactPlan:
     knots: int                                  # knots 0..knots-1
     stances: list[list[Stance]]                 # per sole, in time order
     human_soles: list[list[pin.SE3]]            # per knot, per sole: the reference's, flat
+    human_down: np.ndarray                      # (knots, soles): where the reference's phases have it down
     changes: list[dict] = field(default_factory=list)
 
     def in_contact(self, k: int) -> list[Stance]:
@@ -104,14 +107,18 @@ class ContactPlan:
         return out
 
     def human_slide(self) -> tuple[float, int, int] | None:
-        """(how far, knot, sole) where the reference's sole travels furthest (x-y) from where it stood at
-        the start of a stance of the plan, if that is over MAX_SLIDE: a step the robot cannot take (a
-        swing too short, or a flight) that carries the human somewhere the robot's feet do not go."""
+        """(how far, knot, sole) where the reference's sole, down in the reference's phases, stands
+        furthest (x-y) from where it first stood down in a stance of the plan, if that is over MAX_SLIDE:
+        a step the robot cannot take (a swing too short, or a flight) that carries the human somewhere
+        the robot's feet do not go."""
         worst = None
         for per_sole in self.stances:
             for s in per_sole:
-                start = self.human_soles[s.first][s.sole].translation[:2]
-                for k in range(s.first, s.last + 1):
+                down = [k for k in range(s.first, s.last + 1) if self.human_down[k, s.sole]]
+                if not down:
+                    continue
+                start = self.human_soles[down[0]][s.sole].translation[:2]
+                for k in down:
                     d = float(np.linalg.norm(self.human_soles[k][s.sole].translation[:2] - start))
                     if d > MAX_SLIDE and (worst is None or d > worst[0]):
                         worst = (d, k, s.sole)
@@ -148,11 +155,28 @@ def grounded_schedules(robot: RobotModel, reference: ReferenceMotion) -> tuple[l
     return schedules, changes
 
 
+def down_from_the_start(schedules: list[ContactSchedule], start_blend: float) -> list[dict]:
+    """A sole whose first landing comes within the start blend is down from the start (in place): the
+    plan starts at rest where the robot stands, and a foot in the air there has no time to be carried to
+    a landing (07_06 starts mid-stride, its left sole due at 0.28 s 0.9 m ahead). The changes made."""
+    changes = []
+    for schedule in schedules:
+        ws = schedule.windows
+        if ws and 0.0 < ws[0].start <= start_blend:
+            changes.append({"sole": schedule.frame, "landing_s": round(float(ws[0].start), 4),
+                            "change": "down from the start (its first landing falls within the start blend)"})
+            ws[0] = Window(-np.inf, ws[0].end)
+    return changes
+
+
 def make_contact_plan(robot: RobotModel, schedules: list[ContactSchedule], reference_q, dt: float, knots: int,
-                      start_q: np.ndarray) -> ContactPlan:
+                      start_q: np.ndarray, human: list[ContactSchedule] | None = None) -> ContactPlan:
     """The plan from the reference's schedules (one per sole, robot.contacts' order), `reference_q(t)`
     giving the reference configuration, and the start configuration (the soles down at t = 0 stand
-    where it puts them)."""
+    where it puts them). `human`: the reference's own phases (default: `schedules`), where its soles are
+    judged to stand (ContactPlan.human_slide)."""
+    times = np.arange(knots) * dt
+    human_down = np.array([[s.active(t) for s in (human or schedules)] for t in times]).reshape(knots, len(schedules))
     feasible, delayed = feasible_schedules(schedules, MIN_DOUBLE_SUPPORT, MIN_SWING)
     changes = [{"sole": c.frame, "lift_off_s": c.lift_off, "landing_s": c.landing,
                 "change": "dropped (too short)" if c.new_lift_off is None else "lift-off delayed",
@@ -169,7 +193,7 @@ def make_contact_plan(robot: RobotModel, schedules: list[ContactSchedule], refer
                 per_sole.append((first, last))
         stances.append(per_sole)
     placed = _footholds(robot, stances, reference_q, dt, start_q, changes)
-    return ContactPlan(dt, knots, placed, _human_soles(robot, reference_q, dt, knots), changes)
+    return ContactPlan(dt, knots, placed, _human_soles(robot, reference_q, dt, knots), human_down, changes)
 
 
 def _human_soles(robot: RobotModel, reference_q, dt: float, knots: int) -> list[list[pin.SE3]]:

@@ -11,7 +11,8 @@ control bounds (BoxFDDP). Its running cost, against the kinematic reference at t
 * the base's and the torso's orientation;
 * the posture toward q*, the velocities toward q̇*, the joint accelerations and the torques (smoothness);
 * each sole in contact: its wrench inside the cone of friction (μ × the stack's friction margin) and of
-  the centre of pressure inside the sole (shrunk by the stack's sole margin), a quadratic barrier;
+  the centre of pressure inside the sole (shrunk by the stack's sole margin), its normal force within
+  the load ramp of its landing and lift-off (load_share), a quadratic barrier;
 * the joint positions and velocities inside their URDF limits, a quadratic barrier;
 * each sole off the floor: its swing target (swing_target), flat and at rest over the last knots
   before it lands.
@@ -67,6 +68,7 @@ BAUMGARTE = np.array([50.0, 14.0])   # the contacts' position and velocity gains
 LANDING_KNOTS = 5                     # knots before a landing with the sole flat and at rest
 LANDING_GAIN = 100.0                  # and its position weighted this much more (it must meet its foothold)
 CLEARANCE = 0.03                      # m: the least height of a swing's middle
+TRANSITION = 0.1                      # s: a contact's load ramp (control.DynamicsOptions.transition)
 
 
 class KnotModels:
@@ -85,7 +87,7 @@ class KnotModels:
         self.oriented = [robot.frame_id(name) for name in self._oriented_frames()]
         self._x_neutral = np.concatenate([pin.neutral(model), np.zeros(model.nv)])
         self._limit_bounds = self._state_bounds()
-        self._cones = [self._cone(c) for c in robot.contacts]
+        self.weight = pin.computeTotalMass(model) * np.linalg.norm(model.gravity.linear)
 
     def _oriented_frames(self) -> list[str]:
         """The base (the free flyer's body) and the torso (the mapped frame of the mocap map's second
@@ -103,9 +105,25 @@ class KnotModels:
         upper = np.r_[free, model.upperPositionLimit[7:] - m, free, model.velocityLimit[6:]]
         return crocoddyl.ActivationBounds(lower, upper)
 
-    def _cone(self, contact) -> crocoddyl.WrenchCone:
+    def _cone(self, contact, share: float) -> crocoddyl.WrenchCone:
+        """The sole's wrench cone, its normal force at most `share` of the robot's weight."""
         half = np.abs(contact.vertices[:, :2]).max(axis=0) - self.margins.sole
-        return crocoddyl.WrenchCone(np.eye(3), self.robot.friction * self.margins.friction, 2.0 * half, 4, True)
+        cap = share * self.weight if share < 1.0 else np.finfo(float).max
+        return crocoddyl.WrenchCone(np.eye(3), self.robot.friction * self.margins.friction, 2.0 * half, 4, True,
+                                    0.0, cap)
+
+    def load_share(self, stance: Stance, k: int) -> float:
+        """The share of the weight a sole may carry at knot k of its stance: 0 → 1 over TRANSITION s after
+        its landing and 1 → 0 before its lift-off (smoothstep), as the 1 kHz stack ramps a contact's load
+        (ContactSchedule.load_share), so that it can track the plan's weight transfers; no ramp at the
+        clip's ends."""
+        dt, span = self.plan.dt, min(TRANSITION, 0.5 * (stance.last - stance.first) * self.plan.dt)
+        if span <= 0.0:
+            return 1.0
+        after = np.inf if stance.first == 0 else (k - stance.first) * dt / span
+        before = np.inf if stance.last >= self.plan.knots - 1 else (stance.last - k) * dt / span
+        u = min(max(min(after, before), 0.0), 1.0)
+        return u * u * (3.0 - 2.0 * u)
 
     # ----- the models -----
 
@@ -130,7 +148,7 @@ class KnotModels:
         if not terminal:
             self._effort_costs(costs)
             for s in stances:
-                self._cone_cost(costs, s)
+                self._cone_cost(costs, s, self.load_share(s, k))
             for sole in range(len(self.robot.contacts)):
                 if sole not in {s.sole for s in stances}:
                     self._swing_costs(costs, sole, k)
@@ -165,8 +183,9 @@ class KnotModels:
             st, crocoddyl.ActivationModelWeightedQuad(weights), crocoddyl.ResidualModelJointAcceleration(st, nu)),
             self.w.acceleration)
 
-    def _cone_cost(self, costs, stance: Stance) -> None:
-        st, contact, cone = self.state, self.robot.contacts[stance.sole], self._cones[stance.sole]
+    def _cone_cost(self, costs, stance: Stance, share: float) -> None:
+        st, contact = self.state, self.robot.contacts[stance.sole]
+        cone = self._cone(contact, share)
         r = crocoddyl.ResidualModelContactWrenchCone(st, contact.frame_id, cone, self.nu)
         activation = crocoddyl.ActivationModelQuadraticBarrier(crocoddyl.ActivationBounds(cone.lb, cone.ub))
         costs.addCost(f"cone:{contact.frame}", crocoddyl.CostModelResidual(st, activation, r), self.w.cone)

@@ -18,11 +18,12 @@ import numpy as np
 import pinocchio as pin
 
 from ..control.balance import over_the_soles
+from ..control.stack import ContactSchedule
 from ..control.contacts import flat_on_floor
 from ..retarget.solver import ReferenceMotion
 from ..robot.model import RobotModel
 from .check import PlanError, violations
-from .contacts import MAX_SLIDE, ContactPlan, grounded_schedules, make_contact_plan
+from .contacts import MAX_SLIDE, ContactPlan, down_from_the_start, grounded_schedules, make_contact_plan
 from .ocp import LOCAL, KnotModels, Margins, Weights
 from .targets import KnotTargets, knot_targets, manifold_sampler
 
@@ -69,11 +70,13 @@ def plan_motion(robot: RobotModel, reference: ReferenceMotion, duration: float |
     knots = int(round(end / DT)) + 1
     reference_q = manifold_sampler(robot, t, reference.q)
     schedules, grounding = grounded_schedules(robot, reference)
+    human = [ContactSchedule(s.frame, list(s.windows)) for s in schedules]
+    grounding += down_from_the_start(schedules, START_BLEND)
     down = [robot.contacts[i].frame_id for i, s in enumerate(schedules) if s.active(0.0)]
     if not down:
         raise PlanError(0.0, "no sole of the reference is on the floor at the start")
     start_q = over_the_soles(robot, flat_on_floor(robot, reference_q(0.0), down), down)
-    contacts = make_contact_plan(robot, schedules, reference_q, DT, knots, start_q)
+    contacts = make_contact_plan(robot, schedules, reference_q, DT, knots, start_q, human)
     contacts.changes[:0] = grounding
     slide = contacts.human_slide()
     if slide is not None:
