@@ -41,7 +41,8 @@ MAX_STEP = 0.40             # m: the largest distance between the two footholds 
 MIN_WIDTH = 0.16            # m: a foothold at least this far on its own side of the other, sole axes
 MAX_YAW = 0.6               # rad: between the two footholds
 ANCHOR_HZ = 1.0             # the low-pass of the re-anchoring (ContactPlan.anchors)
-MAX_SLIDE = 0.6             # m: a reference sole travelling this far in one planned stance is a step not taken
+SLIDE_NOTED = 0.2           # m: a reference sole travelling this far in one planned stance is a step not taken
+MAX_SLIDE = 1.0             # m: and this far, a plan that cannot follow the human (a PlanError)
 
 
 @dataclass(frozen=True)
@@ -106,23 +107,22 @@ class ContactPlan:
             out = filtfilt(b, a, out, axis=0)
         return out
 
-    def human_slide(self) -> tuple[float, int, int] | None:
-        """(how far, knot, sole) where the reference's sole, down in the reference's phases, stands
-        furthest (x-y) from where it first stood down in a stance of the plan, if that is over MAX_SLIDE:
-        a step the robot cannot take (a swing too short, or a flight) that carries the human somewhere
-        the robot's feet do not go."""
-        worst = None
+    def human_slides(self) -> list[tuple[float, int, int]]:
+        """Per stance of the plan where it is over SLIDE_NOTED: (how far, from which knot, sole) the
+        reference's sole, down in the reference's phases, stands at most (x-y) from where it first stood
+        down in that stance, the knot the first beyond SLIDE_NOTED: a step the robot does not take (a swing too short, a hop, a flight), which
+        carries the human where the robot's feet do not go (the re-anchoring keeps the body on the robot's
+        feet there)."""
+        slides = []
         for per_sole in self.stances:
             for s in per_sole:
                 down = [k for k in range(s.first, s.last + 1) if self.human_down[k, s.sole]]
-                if not down:
-                    continue
-                start = self.human_soles[down[0]][s.sole].translation[:2]
-                for k in down:
-                    d = float(np.linalg.norm(self.human_soles[k][s.sole].translation[:2] - start))
-                    if d > MAX_SLIDE and (worst is None or d > worst[0]):
-                        worst = (d, k, s.sole)
-        return worst
+                if down:
+                    start = self.human_soles[down[0]][s.sole].translation[:2]
+                    d = [float(np.linalg.norm(self.human_soles[k][s.sole].translation[:2] - start)) for k in down]
+                    if max(d) > SLIDE_NOTED:
+                        slides.append((max(d), down[int(np.argmax(np.array(d) > SLIDE_NOTED))], s.sole))
+        return slides
 
     def contact_table(self) -> np.ndarray:
         """(knots, soles) bool: which soles are down at each knot."""

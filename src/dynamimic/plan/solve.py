@@ -78,12 +78,14 @@ def plan_motion(robot: RobotModel, reference: ReferenceMotion, duration: float |
     start_q = over_the_soles(robot, flat_on_floor(robot, reference_q(0.0), down), down)
     contacts = make_contact_plan(robot, schedules, reference_q, DT, knots, start_q, human)
     contacts.changes[:0] = grounding
-    slide = contacts.human_slide()
-    if slide is not None:
-        distance, k, sole = slide
-        raise PlanError(k * DT, f"the reference's {robot.contacts[sole].frame} has travelled {distance:.2f} m while the "
-                        f"robot must keep it down (more than {MAX_SLIDE} m: a step too short or too fast to take, "
-                        "or a flight, carries the human where the robot's feet cannot follow)")
+    for distance, k, sole in contacts.human_slides():
+        contacts.changes.append({"sole": robot.contacts[sole].frame, "at_s": round(k * DT, 4),
+                                 "change": f"step not taken: from here the reference's sole travels {distance:.2f} m "
+                                           "in a stance that the robot keeps"})
+        if distance > MAX_SLIDE:
+            raise PlanError(k * DT, f"the reference's {robot.contacts[sole].frame} has travelled {distance:.2f} m while "
+                            f"the robot must keep it down (more than {MAX_SLIDE} m: a step too short or too fast to "
+                            "take, or a flight, carries the human where the robot's feet cannot follow)")
     frames = sorted({link.frame_id for link in robot.mocap_map} | {c.frame_id for c in robot.contacts})
     targets = knot_targets(robot, reference_q, np.arange(knots) * DT, start_q, START_BLEND, frames, frames,
                            contacts.anchors())
