@@ -49,7 +49,7 @@ def one(clip: str, planned: bool) -> dict:
     kinematic = ReferenceTrajectory(retargeted, robot)
     out: dict = {"seconds": round(float(kinematic.duration), 3)}
     start = time.perf_counter()
-    followed, smoothing = retargeted, 8.0
+    followed, shaping = retargeted, {}
     if planned:
         try:
             plan = plan_motion(robot, kinematic.reference)
@@ -60,10 +60,10 @@ def one(clip: str, planned: bool) -> dict:
         out["plan"] = {k: plan.info[k] for k in ("wall_s", "peak_memory_mb", "iterations", "converged",
                                                   "us_per_knot_iteration", "violations")}
         out["plan"]["contact_changes"] = len(plan.info["contact_changes"])
-        followed, smoothing = plan.as_reference(robot), None
+        followed, shaping = plan.as_reference(robot), {"smoothing_hz": None, "start_blend": 0.0}
     try:
         run = run_reshaped(robot, followed, lambda tr: default_stack(robot, tr, planned=planned),
-                           DynamicsOptions(gate_lift_offs=not planned), progress=False, smoothing_hz=smoothing)
+                           DynamicsOptions(gate_lift_offs=not planned), progress=False, **shaping)
     except DivergenceError as e:
         return {**out, "completed": False, "stage": "stack", "error": str(e),
                 "wall_s": round(time.perf_counter() - start, 2)}

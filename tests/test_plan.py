@@ -160,7 +160,7 @@ def test_the_stack_tracks_a_plan_through_its_step(talos, step_plan):
     from dynamimic.control import DynamicsOptions, ReferenceTrajectory, default_stack, run_inverse_dynamics
     from test_dynamics import check_physics
 
-    reference = ReferenceTrajectory(step_plan.as_reference(talos), talos, smoothing_hz=None)
+    reference = ReferenceTrajectory(step_plan.as_reference(talos), talos, smoothing_hz=None, start_blend=0.0)
     motion = run_inverse_dynamics(talos, reference, default_stack(talos, reference, planned=True),
                                   DynamicsOptions(gate_lift_offs=False))
     left = motion.contact_frames.index("left_sole_link")
@@ -171,7 +171,7 @@ def test_the_stack_tracks_a_plan_through_its_step(talos, step_plan):
     assert motion.hqp_failures == 0
     check_physics(motion, talos, stride=25)
     knots = np.round(step_plan.t / 0.001).astype(int)
-    assert np.abs(motion.q[knots, :3] - step_plan.q[:, :3]).max() < 0.05
+    assert np.abs(motion.q[knots, :3] - step_plan.q[:, :3]).max() < 0.01
 
 
 def test_a_plan_that_cannot_exist_names_the_time_and_the_reason(talos):

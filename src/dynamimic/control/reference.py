@@ -23,6 +23,7 @@ from .tasks import min_jerk
 
 
 SMOOTHING_HZ = 8.0   # the retargeting's low-pass for the loop (ReferenceTrajectory)
+START_BLEND = 0.5    # s: the loop's targets go from the start configuration to the reference's (ReferenceTrajectory)
 
 
 class ReferenceTrajectory:
@@ -32,7 +33,7 @@ class ReferenceTrajectory:
     asks the posture PD for hundreds of rad/s². None keeps the samples as they are."""
 
     def __init__(self, reference: ReferenceMotion, robot: RobotModel, smoothing_hz: float | None = SMOOTHING_HZ,
-                 start_blend: float = 0.5):
+                 start_blend: float = START_BLEND):
         if reference.q.shape[1] != robot.nq:
             raise ValueError(f"reference has {reference.q.shape[1]} coordinates, robot {robot.name} has {robot.nq}")
         self.robot = robot

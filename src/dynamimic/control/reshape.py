@@ -33,7 +33,7 @@ from ..retarget.solver import ReferenceMotion
 from ..robot.model import RobotModel
 from .inverse_dynamics import DynamicsOptions
 from .loop import DivergenceError, Motion, run_inverse_dynamics
-from .reference import SMOOTHING_HZ, ReferenceTrajectory
+from .reference import SMOOTHING_HZ, START_BLEND, ReferenceTrajectory
 from .stack import Stack
 from .tasks import min_jerk
 
@@ -178,15 +178,18 @@ def _merged(holds: list[Hold]) -> list[Hold]:
 def run_reshaped(robot: RobotModel, reference: ReferenceMotion, build_stack: Callable[[ReferenceTrajectory], Stack],
                  options: DynamicsOptions | None = None, duration: float | None = None,
                  progress: bool | None = None, holds: list[Hold] = (), max_runs: int = MAX_RUNS,
-                 notify: Callable[[str], None] | None = None, smoothing_hz: float | None = SMOOTHING_HZ) -> ReshapedRun:
+                 notify: Callable[[str], None] | None = None, smoothing_hz: float | None = SMOOTHING_HZ,
+                 start_blend: float = START_BLEND) -> ReshapedRun:
     """Run the stack that `build_stack` makes on the reference held back over `holds`; where a run
     falls (DivergenceError), strengthen the holds (strengthened) and run again, `max_runs` runs at most.
     Where the last run falls too, or the holds cannot grow, its DivergenceError says where the motion
     was held back and why the runs stopped. `notify` hears of each new run. `smoothing_hz`: the
-    ReferenceTrajectory's low-pass (None for a plan, which is smooth and consistent as it is)."""
+    ReferenceTrajectory's low-pass and `start_blend` its blend from the start (None and 0 for a plan,
+    which is smooth, consistent and starts at rest where the robot stands as it is: blended again, its
+    first 0.5 s were scaled toward the start and the tracked walk was 0.17 rad off it by 0.2 s)."""
     holds, stops = list(holds), []
     while True:
-        trajectory = ReferenceTrajectory(held_back(reference, holds, robot), robot, smoothing_hz)
+        trajectory = ReferenceTrajectory(held_back(reference, holds, robot), robot, smoothing_hz, start_blend)
         try:
             motion = run_inverse_dynamics(robot, trajectory, build_stack(trajectory), options, duration, progress)
             return ReshapedRun(motion, trajectory, holds, stops)

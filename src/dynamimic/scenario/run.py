@@ -22,7 +22,6 @@ from ..analysis.wavelet import fit_amplitude, oscillation_windows, salient_scale
 from ..analysis.zmp import single_foot_intervals
 from ..analysis.fidelity import fidelity
 from ..control import DynamicsOptions, ReferenceTrajectory
-from ..control.reference import SMOOTHING_HZ
 from ..control.edits import AXES, add_operational_edit, add_slide
 from ..control.loop import Motion, default_stack
 from ..control.reshape import ReshapedRun, run_reshaped
@@ -103,10 +102,9 @@ def execute(loaded: LoadedScenario, duration: float | None = None, progress: boo
             notify("planning the whole motion ahead (Crocoddyl)...")
         planned = plan_motion(robot, reference.reference, duration)
     followed = planned.as_reference(robot) if planned else reference_motion
-    smoothing = None if planned else SMOOTHING_HZ
+    shaping = {"smoothing_hz": None, "start_blend": 0.0} if planned else {}   # (a plan as it is: run_reshaped)
     baseline = run_reshaped(robot, followed, lambda trajectory: base_stack(spec, robot, trajectory),
-                            options, duration, progress, max_runs=spec.dynamics.max_runs, notify=notify,
-                            smoothing_hz=smoothing)
+                            options, duration, progress, max_runs=spec.dynamics.max_runs, notify=notify, **shaping)
     if not spec.edits:
         return ScenarioRun(loaded, robot, reference, report, baseline.motion, None, [], baseline, plan=planned)
     edits = [_resolve(loaded, i, edit, robot, reference, baseline.motion, options) for i, edit in enumerate(spec.edits)]
@@ -121,7 +119,7 @@ def execute(loaded: LoadedScenario, duration: float | None = None, progress: boo
 
     # The edited run starts from the baseline's holds (and may add its own).
     edited = run_reshaped(robot, followed, edited_stack, options, duration, progress, baseline.holds,
-                          max_runs=spec.dynamics.max_runs, notify=notify, smoothing_hz=smoothing)
+                          max_runs=spec.dynamics.max_runs, notify=notify, **shaping)
     return ScenarioRun(loaded, robot, reference, report, edited.motion, baseline.motion, edits, edited, baseline,
                        plan=planned)
 
