@@ -22,7 +22,7 @@ class PlanError(RuntimeError):
         self.t = t
 
 
-def violations(robot, plan, margins) -> dict:
+def violations(robot, plan) -> dict:
     """metrics.json's `plan.violations`: the largest breach of each constraint over the knots, and where."""
     model, data = robot.model, robot.model.createData()
     dt = plan.contacts.dt

@@ -2,7 +2,7 @@
 
 A window of WINDOW s of knots is solved by BoxFDDP from the previous window's answer where they overlap
 (its state at the window's first knot is the start: the stitched trajectory is one multiple-shooting
-answer, continuous) and the reference beyond (quasi-static torques); its first COMMIT s are kept.
+answer, continuous) and a guess beyond (_guess); its first COMMIT s are kept.
 Windows bound the memory (Crocoddyl's data is a few MB a knot for Talos) and let the solver see
 WINDOW − COMMIT s past what it commits: a weight shift, a landing or a torque peak coming.
 """
@@ -69,6 +69,23 @@ def plan_motion(robot: RobotModel, reference: ReferenceMotion, duration: float |
     end = float(t[-1]) if duration is None else min(float(duration), float(t[-1]))
     knots = int(round(end / DT)) + 1
     reference_q = manifold_sampler(robot, t, reference.q)
+    contacts, start_q = _contact_plan(robot, reference, reference_q, knots)
+    frames = sorted({link.frame_id for link in robot.mocap_map} | {c.frame_id for c in robot.contacts})
+    targets = knot_targets(robot, reference_q, np.arange(knots) * DT, start_q, START_BLEND, frames, frames,
+                           contacts.anchors())
+    models = KnotModels(robot, contacts, targets, weights, margins)
+    xs, us, a, wrenches, windows = _solve_windows(models, knots, start_q, threads)
+    X = np.array(xs)
+    plan = Plan(np.arange(knots) * DT, X[:, :robot.nq], X[:, robot.nq:], a, np.array(us), wrenches, contacts, targets)
+    _check_root(robot, plan)
+    plan.info = _info(windows, knots, contacts, time.perf_counter() - clock)
+    plan.info["violations"] = violations(robot, plan)
+    return plan
+
+
+def _contact_plan(robot: RobotModel, reference: ReferenceMotion, reference_q, knots: int):
+    """(the contact plan, the start configuration): the soles down at the start put flat on the floor
+    and the COM over them; a PlanError where the human travels where the robot's kept soles cannot."""
     schedules, grounding = grounded_schedules(robot, reference)
     human = [ContactSchedule(s.frame, list(s.windows)) for s in schedules]
     grounding += down_from_the_start(schedules, START_BLEND)
@@ -86,26 +103,19 @@ def plan_motion(robot: RobotModel, reference: ReferenceMotion, duration: float |
             raise PlanError(k * DT, f"the reference's {robot.contacts[sole].frame} has travelled {distance:.2f} m while "
                             f"the robot must keep it down (more than {MAX_SLIDE} m: a step too short or too fast to "
                             "take, or a flight, carries the human where the robot's feet cannot follow)")
-    frames = sorted({link.frame_id for link in robot.mocap_map} | {c.frame_id for c in robot.contacts})
-    targets = knot_targets(robot, reference_q, np.arange(knots) * DT, start_q, START_BLEND, frames, frames,
-                           contacts.anchors())
-    models = KnotModels(robot, contacts, targets, weights, margins)
-    xs, us, a, wrenches, windows = _solve_windows(models, knots, start_q, threads)
-    X = np.array(xs)
-    plan = Plan(np.arange(knots) * DT, X[:, :robot.nq], X[:, robot.nq:], a, np.array(us), wrenches, contacts, targets)
-    plan.info = {"solver": "crocoddyl BoxFDDP", "dt_s": DT, "knots": knots, "window_s": WINDOW, "commit_s": COMMIT,
-                 "max_iterations": MAX_ITER, "windows": windows,
-                 "iterations": int(sum(w["iterations"] for w in windows)),
-                 "converged": all(w["converged"] for w in windows),
-                 "wall_s": round(time.perf_counter() - clock, 3),
-                 "peak_memory_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1),
-                 "contact_changes": contacts.changes}
-    _check_root(robot, plan)
-    found = violations(robot, plan, margins)
-    plan.info["violations"] = found
-    plan.info["us_per_knot_iteration"] = round(sum(w["solve_s"] for w in windows) * 1e6 /
-                                               max(1, sum(w["iterations"] * w["knots"] for w in windows)), 1)
-    return plan
+    return contacts, start_q
+
+
+def _info(windows: list[dict], knots: int, contacts: ContactPlan, wall: float) -> dict:
+    """metrics.json's `plan` (its `violations` added by the caller)."""
+    work = sum(w["iterations"] * w["knots"] for w in windows)
+    return {"solver": "crocoddyl BoxFDDP", "dt_s": DT, "knots": knots, "window_s": WINDOW, "commit_s": COMMIT,
+            "max_iterations": MAX_ITER, "windows": windows,
+            "iterations": int(sum(w["iterations"] for w in windows)),
+            "converged": all(w["converged"] for w in windows), "wall_s": round(wall, 3),
+            "peak_memory_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1),
+            "us_per_knot_iteration": round(sum(w["solve_s"] for w in windows) * 1e6 / max(1, work), 1),
+            "contact_changes": contacts.changes}
 
 
 def _solve_windows(models: KnotModels, knots: int, start_q: np.ndarray, threads: int):
