@@ -39,7 +39,7 @@ def one(clip: str, planned: bool) -> dict:
     from dynamimic.mocap import load_mocap
     from dynamimic.mocap.demo import write_demo_dance
     from dynamimic.physics.validate import validate
-    from dynamimic.plan import PlanError, plan_motion
+    from dynamimic.plan import TRACKED, PlanError, plan_motion
     from dynamimic.retarget import retarget
     from dynamimic.robot import load_robot
 
@@ -60,7 +60,7 @@ def one(clip: str, planned: bool) -> dict:
         out["plan"] = {k: plan.info[k] for k in ("wall_s", "peak_memory_mb", "iterations", "converged",
                                                   "us_per_knot_iteration", "violations")}
         out["plan"]["contact_changes"] = len(plan.info["contact_changes"])
-        followed, shaping = plan.as_reference(robot), {"smoothing_hz": None, "start_blend": 0.0}
+        followed, shaping = plan.as_reference(robot), TRACKED
     try:
         run = run_reshaped(robot, followed, lambda tr: default_stack(robot, tr, planned=planned),
                            DynamicsOptions(gate_lift_offs=not planned), progress=False, **shaping)

@@ -160,7 +160,9 @@ def test_the_stack_tracks_a_plan_through_its_step(talos, step_plan):
     from dynamimic.control import DynamicsOptions, ReferenceTrajectory, default_stack, run_inverse_dynamics
     from test_dynamics import check_physics
 
-    reference = ReferenceTrajectory(step_plan.as_reference(talos), talos, smoothing_hz=None, start_blend=0.0)
+    from dynamimic.plan import TRACKED
+
+    reference = ReferenceTrajectory(step_plan.as_reference(talos), talos, **TRACKED)
     motion = run_inverse_dynamics(talos, reference, default_stack(talos, reference, planned=True),
                                   DynamicsOptions(gate_lift_offs=False))
     left = motion.contact_frames.index("left_sole_link")

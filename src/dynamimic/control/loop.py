@@ -184,7 +184,7 @@ def add_base_orientation_task(stack: Stack, robot: RobotModel, reference: Refere
     """The root body's (the mocap map's root frame) roll, pitch and yaw follow the reference's. A plan
     fixes them; the COM and the joints do not: on one sole nothing else holds the base, and tracking a
     plan without it, the base turned 0.5 rad away in 1.7 s (05_02) while the COM stayed on its target."""
-    root = next(link for link in robot.mocap_map if link.parent is None)
+    root = robot.mocap_root
     stack.add(OperationalTask(f"orientation:{root.frame}", root.frame_id, ORIENTATION,
                               _frame_target(reference, root.frame_id), kp), priority)
 

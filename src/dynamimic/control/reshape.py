@@ -183,10 +183,9 @@ def run_reshaped(robot: RobotModel, reference: ReferenceMotion, build_stack: Cal
     """Run the stack that `build_stack` makes on the reference held back over `holds`; where a run
     falls (DivergenceError), strengthen the holds (strengthened) and run again, `max_runs` runs at most.
     Where the last run falls too, or the holds cannot grow, its DivergenceError says where the motion
-    was held back and why the runs stopped. `notify` hears of each new run. `smoothing_hz`: the
-    ReferenceTrajectory's low-pass and `start_blend` its blend from the start (None and 0 for a plan,
-    which is smooth, consistent and starts at rest where the robot stands as it is: blended again, its
-    first 0.5 s were scaled toward the start and the tracked walk was 0.17 rad off it by 0.2 s)."""
+    was held back and why the runs stopped. `notify` hears of each new run. `smoothing_hz` and
+    `start_blend`: the ReferenceTrajectory's low-pass and blend from the start (a plan is read without
+    either: dynamimic.plan.TRACKED)."""
     holds, stops = list(holds), []
     while True:
         trajectory = ReferenceTrajectory(held_back(reference, holds, robot), robot, smoothing_hz, start_blend)

@@ -7,6 +7,6 @@ check.py the answer checked with Pinocchio.
 
 from .check import PlanError
 from .ocp import Margins, Weights
-from .solve import Plan, plan_motion
+from .solve import TRACKED, Plan, plan_motion
 
-__all__ = ["Margins", "Plan", "PlanError", "Weights", "plan_motion"]
+__all__ = ["Margins", "Plan", "PlanError", "TRACKED", "Weights", "plan_motion"]

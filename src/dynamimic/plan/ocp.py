@@ -10,8 +10,8 @@ control bounds (BoxFDDP). Its running cost, against the kinematic reference at t
   left out (their contacts hold them, or their swing targets carry them);
 * the base's and the torso's orientation;
 * the posture toward q*, the velocities toward q̇*, the joint accelerations and the torques (smoothness);
-* each sole in contact: its wrench inside the cone of friction (μ × the stack's friction margin) and of
-  the centre of pressure inside the sole (shrunk by the stack's sole margin), its normal force within
+* each sole in contact: its wrench inside the cone of friction (μ × Margins.friction) and of the centre
+  of pressure inside the sole (shrunk by Margins.sole), its normal force within
   the load ramp of its landing and lift-off (load_share), a quadratic barrier;
 * the joint positions and velocities inside their URDF limits, a quadratic barrier;
 * each sole off the floor: its swing target (swing_target), flat and at rest over the last knots
@@ -26,6 +26,8 @@ import crocoddyl
 import numpy as np
 import pinocchio as pin
 
+from ..control.inverse_dynamics import DynamicsOptions
+from ..control.stack import ContactSchedule, Window
 from ..control.tasks import min_jerk
 from ..robot.model import RobotModel
 from .contacts import ContactPlan, Stance
@@ -68,7 +70,6 @@ BAUMGARTE = np.array([50.0, 14.0])   # the contacts' position and velocity gains
 LANDING_KNOTS = 5                     # knots before a landing with the sole flat and at rest
 LANDING_GAIN = 100.0                  # and its position weighted this much more (it must meet its foothold)
 CLEARANCE = 0.03                      # m: the least height of a swing's middle
-TRANSITION = 0.1                      # s: a contact's load ramp (control.DynamicsOptions.transition)
 
 
 class KnotModels:
@@ -92,7 +93,7 @@ class KnotModels:
     def _oriented_frames(self) -> list[str]:
         """The base (the free flyer's body) and the torso (the mapped frame of the mocap map's second
         body below the hips, the spine), as the robot YAML names them."""
-        root = next(link for link in self.robot.mocap_map if link.parent is None)
+        root = self.robot.mocap_root
         spine = next((link for link in self.robot.mocap_map if link.parent == root.body and link.contact is None
                       and link.w_orientation > 0), None)
         return [root.frame] + ([spine.frame] if spine else [])
@@ -113,17 +114,13 @@ class KnotModels:
                                     0.0, cap)
 
     def load_share(self, stance: Stance, k: int) -> float:
-        """The share of the weight a sole may carry at knot k of its stance: 0 → 1 over TRANSITION s after
-        its landing and 1 → 0 before its lift-off (smoothstep), as the 1 kHz stack ramps a contact's load
-        (ContactSchedule.load_share), so that it can track the plan's weight transfers; no ramp at the
-        clip's ends."""
-        dt, span = self.plan.dt, min(TRANSITION, 0.5 * (stance.last - stance.first) * self.plan.dt)
-        if span <= 0.0:
-            return 1.0
-        after = np.inf if stance.first == 0 else (k - stance.first) * dt / span
-        before = np.inf if stance.last >= self.plan.knots - 1 else (stance.last - k) * dt / span
-        u = min(max(min(after, before), 0.0), 1.0)
-        return u * u * (3.0 - 2.0 * u)
+        """The share of the weight a sole may carry at knot k of its stance: the 1 kHz stack's load ramp
+        (ContactSchedule.load_share over DynamicsOptions.transition, no ramp at the clip's ends), so
+        that the stack can track the plan's weight transfers."""
+        dt = self.plan.dt
+        window = Window(stance.first * dt, stance.last * dt)
+        return ContactSchedule(self.robot.contacts[stance.sole].frame, [window]).load_share(
+            k * dt, DynamicsOptions.transition, (self.plan.knots - 1) * dt)
 
     # ----- the models -----
 

@@ -18,8 +18,8 @@ import numpy as np
 import pinocchio as pin
 
 from ..control.balance import over_the_soles
-from ..control.stack import ContactSchedule
 from ..control.contacts import flat_on_floor
+from ..control.stack import ContactSchedule
 from ..retarget.solver import ReferenceMotion
 from ..robot.model import RobotModel
 from .check import PlanError, violations
@@ -38,6 +38,9 @@ MAX_ROOT_ERROR = 0.5   # m: a plan whose root body strays this far (x-y) from th
 GUESS_FADE = 0.2   # s (_guess)
 GUESS_CONTACT = 0.1   # s (_guess)
 START_BLEND = 0.5  # s: the reference starts at rest where the robot stands (targets.knot_targets)
+# How the 1 kHz stack reads a plan (run_reshaped's arguments): as it is, smooth, consistent and starting
+# at rest where the robot stands: no low-pass, no blend from the start.
+TRACKED = {"smoothing_hz": None, "start_blend": 0.0}
 
 
 @dataclass
@@ -226,7 +229,7 @@ def _check_window(solver, problem, first: int, last: int) -> None:
 def _check_root(robot: RobotModel, plan: Plan) -> None:
     """A PlanError where the root body (the mocap map's, the hips) is MAX_ROOT_ERROR from the reference's
     on the floor's plane (in height a jump's flight is followed as far as a sole kept down allows)."""
-    root = next(link for link in robot.mocap_map if link.parent is None)
+    root = robot.mocap_root
     model, data = robot.model, robot.model.createData()
     for k, q in enumerate(plan.q):
         pin.framesForwardKinematics(model, data, q)

@@ -109,6 +109,11 @@ class RobotModel:
             raise KeyError(f"robot {self.name}: no frame {frame!r}")
         return self.model.getFrameId(frame)
 
+    @property
+    def mocap_root(self) -> MocapLink:
+        """The mocap map's root link (the one with no parent: the hips on the base)."""
+        return next(link for link in self.mocap_map if link.parent is None)
+
     def contact(self, frame: str) -> ContactSurface:
         for c in self.contacts:
             if c.frame == frame:

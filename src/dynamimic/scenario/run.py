@@ -18,9 +18,9 @@ import numpy as np
 
 from ..analysis import dynamics_metrics
 from ..analysis.effects import frame_series, operational_effect, pd_filtering, reference_oscillations, slide_effect
+from ..analysis.fidelity import fidelity
 from ..analysis.wavelet import fit_amplitude, oscillation_windows, salient_scale, scalogram
 from ..analysis.zmp import single_foot_intervals
-from ..analysis.fidelity import fidelity
 from ..control import DynamicsOptions, ReferenceTrajectory
 from ..control.edits import AXES, add_operational_edit, add_slide
 from ..control.loop import Motion, default_stack
@@ -31,7 +31,7 @@ from ..errors import InputError
 from ..io import write_json
 from ..mocap import load_mocap
 from ..physics.validate import validate
-from ..plan import Plan, plan_motion
+from ..plan import TRACKED, Plan, plan_motion
 from ..retarget.cache import cached_retarget
 from ..robot import load_robot
 from .schema import KeyframesOffset, LoadedScenario, OperationalEdit, SinusoidOffset, check_scenario
@@ -102,7 +102,7 @@ def execute(loaded: LoadedScenario, duration: float | None = None, progress: boo
             notify("planning the whole motion ahead (Crocoddyl)...")
         planned = plan_motion(robot, reference.reference, duration)
     followed = planned.as_reference(robot) if planned else reference_motion
-    shaping = {"smoothing_hz": None, "start_blend": 0.0} if planned else {}   # (a plan as it is: run_reshaped)
+    shaping = TRACKED if planned else {}
     baseline = run_reshaped(robot, followed, lambda trajectory: base_stack(spec, robot, trajectory),
                             options, duration, progress, max_runs=spec.dynamics.max_runs, notify=notify, **shaping)
     if not spec.edits:
