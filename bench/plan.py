@@ -74,7 +74,8 @@ def one(clip: str, planned: bool) -> dict:
     return {**out, "completed": True, "wall_s": round(time.perf_counter() - start, 2), "held_s": held,
             "runs": len(run.stops) + 1, "hqp_failures": motion.hqp_failures,
             "max_torque_ratio": metrics["max_torque_ratio"], "max_dynamics_residual": metrics["max_dynamics_residual"],
-            "mujoco": {k: validation["reshaped"][k] for k in ("fell", "fall_time_s", "max_foot_slip_m", "max_torque_ratio")},
+            "mujoco": {k: validation["reshaped"][k] for k in ("fell", "fall_time_s", "fall_reason", "max_foot_slip_m",
+                                                              "max_torque_ratio")},
             "fidelity": fidelity(robot, motion, kinematic.reference, held)}
 
 

@@ -136,22 +136,55 @@ def test_a_plans_knots_satisfy_the_dynamics_cones_and_torque_limits(talos, step_
 
 
 def test_a_planned_step_lifts_and_lands_flat_where_it_was_planned(talos, step_plan):
+    """The swing carries the sole over the floor (every corner of it), and it lands on its foothold,
+    flat and at rest, and stays there: the plan's contact holds a sole that is already where it
+    stands, not one that its Baumgarte term must still pull in."""
     plan = step_plan
     model, data = talos.model, talos.model.createData()
     left = talos.contact("left_sole_link")
     lifted, landed = plan.contacts.stances[0]
-    heights = []
+    heights, corners = [], []
     for k in range(lifted.last, landed.first + 1):
         pin.framesForwardKinematics(model, data, plan.q[k])
-        heights.append(data.oMf[left.frame_id].translation[2])
+        M = data.oMf[left.frame_id]
+        heights.append(M.translation[2])
+        corners.append(min(M.act(vertex)[2] for vertex in left.vertices))
     assert max(heights) > 0.02   # the sole was carried, not dragged
-    pin.framesForwardKinematics(model, data, plan.q[landed.first])
-    at_landing = data.oMf[left.frame_id]
-    assert np.linalg.norm(at_landing.translation - landed.foothold.translation) < 0.01
-    assert np.linalg.norm(pin.log3(at_landing.rotation.T @ landed.foothold.rotation)) < 0.05
-    pin.forwardKinematics(model, data, plan.q[landed.first], plan.v[landed.first])
-    speed = pin.getFrameVelocity(model, data, left.frame_id, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED).linear
-    assert np.linalg.norm(speed) < 0.1
+    assert min(corners) > -1e-3
+    for k in range(landed.first, landed.last + 1):
+        pin.forwardKinematics(model, data, plan.q[k], plan.v[k])
+        pin.updateFramePlacements(model, data)
+        placed = data.oMf[left.frame_id]
+        assert np.linalg.norm(placed.translation - landed.foothold.translation) < 2e-3
+        assert np.linalg.norm(pin.log3(placed.rotation.T @ landed.foothold.rotation)) < 0.01
+        speed = pin.getFrameVelocity(model, data, left.frame_id, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED).linear
+        assert np.linalg.norm(speed) < 0.02
+
+
+def test_a_plans_knots_stay_within_the_joint_limits(talos, step_plan):
+    model = talos.model
+    assert np.all(step_plan.q[:, 7:] >= model.lowerPositionLimit[7:] - 1e-3)
+    assert np.all(step_plan.q[:, 7:] <= model.upperPositionLimit[7:] + 1e-3)
+    assert np.all(np.abs(step_plan.v[:, 6:]) <= model.velocityLimit[6:] + 1e-2)
+
+
+def test_a_sole_in_the_air_at_the_start_is_put_flat_and_clear_of_the_floor(talos):
+    """A capture can start on one foot with the other tilted so far that a corner of the robot's sole
+    is under the floor (05_02: 60° off flat): the start lifts and flattens it, the sole down stays put."""
+    from dynamimic.control.contacts import CLEAR_HEIGHT, flat_on_floor
+
+    model, data = talos.model, talos.model.createData()
+    left, right = talos.contact("left_sole_link"), talos.contact("right_sole_link")
+    q = talos.q_reference.copy()
+    names = talos.actuated_joint_names
+    q[7 + names.index("leg_left_3_joint")] -= 0.4    # the left thigh forward, its ankle pitched 0.8 rad
+    q[7 + names.index("leg_left_5_joint")] += 0.8
+    started = flat_on_floor(talos, q, [right.frame_id])
+    pin.framesForwardKinematics(model, data, started)
+    up, down = data.oMf[left.frame_id], data.oMf[right.frame_id]
+    assert min(up.act(vertex)[2] for vertex in left.vertices) >= CLEAR_HEIGHT - 1e-6
+    assert abs(up.rotation[2, 2] - 1.0) < 1e-9 and abs(down.rotation[2, 2] - 1.0) < 1e-9
+    assert abs(down.translation[2]) < 1e-9
 
 
 def test_the_stack_tracks_a_plan_through_its_step(talos, step_plan):
@@ -168,8 +201,8 @@ def test_the_stack_tracks_a_plan_through_its_step(talos, step_plan):
     left = motion.contact_frames.index("left_sole_link")
     off = motion.t[~motion.contact_active[:, left]]
     lifted, landed = step_plan.contacts.stances[0]
-    # (the touch-down waits for the sole within TOUCH_HEIGHT of the floor: a few tens of ms)
-    assert abs(off[0] - lifted.last * 0.01) < 0.02 and abs(off[-1] - landed.first * 0.01) < 0.05
+    # (the plan lands the sole on the floor: the stack's touch-down needs no wait for it)
+    assert abs(off[0] - lifted.last * 0.01) < 0.02 and abs(off[-1] - landed.first * 0.01) < 0.02
     assert motion.hqp_failures == 0
     check_physics(motion, talos, stride=25)
     knots = np.round(step_plan.t / 0.001).astype(int)

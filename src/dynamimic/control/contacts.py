@@ -20,6 +20,8 @@ import pinocchio as pin
 from ..robot.model import ContactSurface
 from ._rows import SoleRows
 
+CLEAR_HEIGHT = 0.02   # m: the least height of a sole off the floor at the start (flat_on_floor)
+
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
@@ -74,13 +76,37 @@ def _pyramid(mu: float) -> np.ndarray:
 
 
 def flat_on_floor(robot, q: np.ndarray, frame_ids: list[int]) -> np.ndarray:
-    """q moved so that the given soles lie flat on z = 0, their x, y and yaw unchanged.
+    """q moved so that the given soles lie flat on z = 0, their x, y and yaw unchanged, and the robot's
+    other soles flat at their height, at least CLEAR_HEIGHT (a captured foot in the air can be tilted
+    so far that a corner of the robot's sole is under the floor: 05_02 starts with one 60° off flat).
 
-    First a vertical shift by the soles' mean height, then, for what is left (a sole tilted, or the
-    soles at different heights), damped Gauss-Newton steps on the whole configuration: the least
+    First a vertical shift by the given soles' mean height, then, for what is left (a sole tilted, or
+    the soles at different heights), damped Gauss-Newton steps on the whole configuration: the least
     motion in the velocity metric, joints kept within their limits."""
     if not frame_ids:
         return q
+    model, data = robot.model, robot.model.createData()
+    pin.framesForwardKinematics(model, data, q)
+    q = q.copy()
+    q[2] -= np.mean([data.oMf[f].translation[2] for f in frame_ids])
+    pin.framesForwardKinematics(model, data, q)
+    heights = {c.frame_id: 0.0 if c.frame_id in frame_ids else max(CLEAR_HEIGHT, data.oMf[c.frame_id].translation[2])
+               for c in robot.contacts}
+    for _ in range(30):
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        rows, errors = [], []
+        for f, height in heights.items():
+            M = data.oMf[f]
+            flat = pin.rpy.rpyToMatrix(0.0, 0.0, pin.rpy.matrixToRpy(M.rotation)[2])
+            rows.append(pin.getFrameJacobian(model, data, f, LWA)[2:6])   # z and the rotation
+            errors.append(np.r_[height - M.translation[2], pin.log3(flat @ M.rotation.T)])
+        J, e = np.vstack(rows), np.concatenate(errors)
+        if np.abs(e).max() < 1e-10:
+            break
+        q = pin.integrate(model, q, J.T @ np.linalg.solve(J @ J.T + 1e-10 * np.eye(len(e)), e))
+        q[7:] = np.clip(q[7:], robot.q_lower[7:], robot.q_upper[7:])
+    return q
     model, data = robot.model, robot.model.createData()
     pin.framesForwardKinematics(model, data, q)
     q = q.copy()

@@ -47,9 +47,10 @@ class Weights:
     acceleration: float = 1e-2    # per (rad/s²)²
     torque: float = 1e-4          # per (N·m)²
     cone: float = 10.0            # the wrench cone's barrier, per N²
-    limits: float = 1e4           # the joint limits' barrier, per rad² (or (rad/s)²)
+    limits: float = 1e6           # the joint limits' barrier, per rad² (or (rad/s)²)
     swing: float = 1e4            # a swinging sole's position, per m²
     landing: float = 1e4          # its orientation and velocity before landing
+    floor: float = 1e6            # a swinging sole's barrier above the floor, per m²
     terminal: float = 10.0        # the last knot's state terms, × the running ones
 
 
@@ -69,6 +70,7 @@ class Margins:
 BAUMGARTE = np.array([50.0, 14.0])   # the contacts' position and velocity gains (1/s², 1/s)
 LANDING_KNOTS = 5                     # knots before a landing with the sole flat and at rest
 LANDING_GAIN = 100.0                  # and its position weighted this much more (it must meet its foothold)
+LANDED_KNOTS = 3                      # knots after a landing whose sole velocity is held at zero
 CLEARANCE = 0.03                      # m: the least height of a swing's middle
 
 
@@ -146,6 +148,8 @@ class KnotModels:
             self._effort_costs(costs)
             for s in stances:
                 self._cone_cost(costs, s, self.load_share(s, k))
+                if 0 < s.first and k - s.first < LANDED_KNOTS:
+                    self._landed_costs(costs, s)
             for sole in range(len(self.robot.contacts)):
                 if sole not in {s.sole for s in stances}:
                     self._swing_costs(costs, sole, k)
@@ -187,18 +191,39 @@ class KnotModels:
         activation = crocoddyl.ActivationModelQuadraticBarrier(crocoddyl.ActivationBounds(cone.lb, cone.ub))
         costs.addCost(f"cone:{contact.frame}", crocoddyl.CostModelResidual(st, activation, r), self.w.cone)
 
+    def _landed_costs(self, costs, stance: Stance) -> None:
+        st, contact, weight = self.state, self.robot.contacts[stance.sole], self.w.landing * LANDING_GAIN
+        r = crocoddyl.ResidualModelFrameVelocity(st, contact.frame_id, pin.Motion.Zero(), LOCAL, self.nu)
+        costs.addCost(f"landed:{contact.frame}", crocoddyl.CostModelResidual(st, r), weight)
+        r = crocoddyl.ResidualModelFramePlacement(st, contact.frame_id, stance.foothold, self.nu)
+        costs.addCost(f"landed-placement:{contact.frame}", crocoddyl.CostModelResidual(st, r), weight * 100)
+
     def _swing_costs(self, costs, sole: int, k: int) -> None:
         st, nu, contact = self.state, self.nu, self.robot.contacts[sole]
         position, rotation, landing = swing_target(self.plan, self.targets, sole, contact.frame_id, k)
         r = crocoddyl.ResidualModelFrameTranslation(st, contact.frame_id, position, nu)
         costs.addCost(f"swing:{contact.frame}", crocoddyl.CostModelResidual(st, r),
                       self.w.swing * (LANDING_GAIN if landing else 1.0))
+        r = crocoddyl.ResidualModelFrameTranslation(st, contact.frame_id, np.zeros(3), nu)
+        floor = crocoddyl.ActivationBounds(np.array([-1e6, -1e6, swing_floor(self.plan, sole, k)]), np.full(3, 1e6))
+        costs.addCost(f"above-floor:{contact.frame}", crocoddyl.CostModelResidual(
+            st, crocoddyl.ActivationModelQuadraticBarrier(floor), r), self.w.floor)
         r = crocoddyl.ResidualModelFrameRotation(st, contact.frame_id, rotation, nu)
         costs.addCost(f"swing-orientation:{contact.frame}", crocoddyl.CostModelResidual(st, r),
                       self.w.landing if landing else self.w.landing * 0.1)
         if landing:
             r = crocoddyl.ResidualModelFrameVelocity(st, contact.frame_id, pin.Motion.Zero(), LOCAL, nu)
             costs.addCost(f"landing:{contact.frame}", crocoddyl.CostModelResidual(st, r), self.w.landing)
+
+
+def swing_floor(plan: ContactPlan, sole: int, k: int) -> float:
+    """The least height of a swinging sole at knot k: half the swing's clearance profile, so that its
+    corners clear the floor too (the sole's pitch and roll are costs only)."""
+    lifted, lands = plan.swing(sole, k) or (None, plan.next_stance(sole, k))
+    if lifted is None or lands is None:
+        return 0.0
+    u = (k - lifted.last) / (lands.first - lifted.last)
+    return 0.5 * CLEARANCE * 4.0 * u * (1.0 - u)
 
 
 def swing_target(plan: ContactPlan, targets: KnotTargets, sole: int, frame_id: int, k: int):

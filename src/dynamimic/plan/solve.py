@@ -33,7 +33,7 @@ COMMIT = 1.0       # s of them it keeps
 MAX_ITER = 40      # BoxFDDP iterations a window
 RETRY_ITER = 60    # and more where its answer is no motion yet (_acceptable)
 MAX_DEFECT = 1e-6  # the largest gap between shooting knots a window's answer may keep
-MAX_COST = 1e4     # a window's cost beyond this (its barriers broken: a fall) is no answer
+MAX_BARRIER = 100.0   # a window whose barrier terms cost more (its constraints broken: a fall) is no answer
 MAX_ROOT_ERROR = 0.5   # m: a plan whose root body strays this far (x-y) from the reference's follows it no more
 GUESS_FADE = 0.2   # s (_guess)
 GUESS_CONTACT = 0.1   # s (_guess)
@@ -116,6 +116,8 @@ def _info(windows: list[dict], knots: int, contacts: ContactPlan, wall: float) -
             "max_iterations": MAX_ITER, "windows": windows,
             "iterations": int(sum(w["iterations"] for w in windows)),
             "converged": all(w["converged"] for w in windows), "wall_s": round(wall, 3),
+            "costs": {kind: round(sum(w["committed_costs"].get(kind, 0.0) for w in windows), 6)
+                      for kind in sorted({kind for w in windows for kind in w["committed_costs"]})},
             "peak_memory_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1),
             "us_per_knot_iteration": round(sum(w["solve_s"] for w in windows) * 1e6 / max(1, work), 1),
             "contact_changes": contacts.changes}
@@ -144,7 +146,7 @@ def _solve_windows(models: KnotModels, knots: int, start_q: np.ndarray, threads:
         solver.th_stop = 1e-5 * (last - first)
         started = time.perf_counter()
         converged = solver.solve(xs[first:last + 1], guess_us, MAX_ITER, False, 1e-9)
-        retried = not _acceptable(solver)
+        retried = not _acceptable(solver, problem)
         if retried:   # again from there, regularised from the start: a guess far off wastes the first
             # iterations raising the regularisation, or ends them at its ceiling
             converged = solver.solve(list(solver.xs), list(solver.us), RETRY_ITER, False, 1.0)
@@ -161,8 +163,8 @@ def _solve_windows(models: KnotModels, knots: int, start_q: np.ndarray, threads:
                 wrenches[k, soles.index(name)] = c.f.vector
         report.append({"start_s": round(first * DT, 3), "end_s": round(last * DT, 3), "knots": last - first,
                        "iterations": int(solver.iter) + (MAX_ITER if retried else 0), "converged": bool(converged),
-                       "retried": retried,
-                       "cost": float(solver.cost), "solve_s": round(elapsed, 3)})
+                       "retried": retried, "cost": float(solver.cost), "solve_s": round(elapsed, 3),
+                       "committed_costs": term_costs(problem, range(keep - first))})
         first = keep
         del solver, problem   # (before the next window's models are made: the peak memory is one window's)
     return xs, us, a, wrenches, report
@@ -202,28 +204,54 @@ def _guess(models: KnotModels, x_known: np.ndarray, known: int, knots) -> list[n
     return out
 
 
-def _acceptable(solver) -> bool:
-    """Whether an answer is a motion: its shooting gaps closed, its cost not dominated by broken barriers
-    (the robot falling in the rollout)."""
+BARRIERS = ("cone", "limits", "above-floor")   # the cost terms that are constraints (ocp.KnotModels)
+
+
+def term_costs(problem, knots: range | None = None) -> dict[str, float]:
+    """Each cost term's share of the problem's cost at its current datas (calc), summed over its kind
+    (the part of its name before ':', as ocp.KnotModels names them), over `knots` (all by default)."""
+    totals: dict[str, float] = {}
+    datas = problem.runningDatas
+    for k in knots if knots is not None else range(len(datas)):
+        dt = problem.runningModels[k].dt
+        for name, item in datas[k].differential.costs.costs.todict().items():
+            kind = name.split(":")[0]
+            totals[kind] = totals.get(kind, 0.0) + dt * item.cost
+    return totals
+
+
+def _acceptable(solver, problem) -> bool:
+    """Whether an answer is a motion: its shooting gaps closed, its barrier terms (the constraints of
+    BARRIERS) grazed at most (a fall in the rollout breaks its cones by hundreds of N)."""
     gap = max(float(np.abs(f).max()) for f in solver.fs)
-    return gap <= MAX_DEFECT and bool(np.isfinite(solver.cost)) and solver.cost <= MAX_COST
+    if not (gap <= MAX_DEFECT and np.isfinite(solver.cost)):
+        return False
+    problem.calc(solver.xs, solver.us)
+    terms = term_costs(problem)
+    return sum(terms.get(kind, 0.0) for kind in BARRIERS) <= MAX_BARRIER
 
 
 def _check_window(solver, problem, first: int, last: int) -> None:
     """A PlanError where a window's answer is no motion (_acceptable); it names the first knot whose
-    running cost is out of bounds, or that of the largest gap."""
-    if _acceptable(solver):
+    barriers are out of bounds, or that of the largest gap, and the constraint most broken."""
+    if _acceptable(solver, problem):
         return
     gaps = np.array([np.abs(f).max() for f in solver.fs])
-    problem.calc(solver.xs, solver.us)
-    costs = np.array([d.cost for d in problem.runningDatas])
-    # the first knot whose running cost is over its share of MAX_COST (or the largest gap's)
-    over = np.flatnonzero(costs > MAX_COST / len(costs))
-    worst = int(np.argmax(gaps[1:])) if gaps.max() > MAX_DEFECT else int(over[0] if over.size else np.argmax(costs))
+    per_knot = [term_costs(problem, range(k, k + 1)) for k in range(len(problem.runningDatas))]
+    barrier = np.array([sum(t.get(kind, 0.0) for kind in BARRIERS) for t in per_knot])
+    over = np.flatnonzero(barrier > MAX_BARRIER / len(barrier))
+    worst = int(np.argmax(gaps[1:])) if gaps.max() > MAX_DEFECT else int(over[0] if over.size else np.argmax(barrier))
+    terms = term_costs(problem)
+    broken = max(BARRIERS, key=lambda kind: terms.get(kind, 0.0))
     raise PlanError((first + worst) * DT, f"the optimisation over [{first * DT:.2f}, {last * DT:.2f}] s found no "
-                    f"motion close to it (cost {solver.cost:.3g} after {solver.iter} BoxFDDP iterations, shooting "
-                    f"gaps up to {gaps.max():.2g}; the cost is out of bounds from here): the reference asks for more than the "
-                    "robot's dynamics, contacts and limits allow")
+                    f"motion close to it (after {solver.iter} BoxFDDP iterations, shooting gaps up to "
+                    f"{gaps.max():.2g}, its {BARRIER_NAMES[broken]} broken from here: barrier cost "
+                    f"{terms.get(broken, 0.0):.3g}): the reference asks for more than the robot's dynamics, contacts "
+                    "and limits allow")
+
+
+BARRIER_NAMES = {"cone": "soles' friction and centre-of-pressure cones", "limits": "joint limits",
+                 "above-floor": "swinging soles' clearance of the floor"}
 
 
 def _check_root(robot: RobotModel, plan: Plan) -> None:
