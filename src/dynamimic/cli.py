@@ -223,7 +223,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_retarget)
     p = sub.add_parser("run", help="a scenario file, or a mocap clip with the default stack: retargeting, "
                                    "inverse dynamics at 1 kHz, MuJoCo check, report (paper §II-VI)")
-    p.add_argument("scenario", nargs="?", default=None, help="a scenario YAML file (see the README)")
+    p.add_argument("scenario", nargs="?", default=None, help="a scenario YAML file (see docs/reference.md)")
     p.add_argument("--mocap", default=None, help="a .bvh or 6D-body .csv clip, run with the default stack")
     p.add_argument("-o", "--output", required=True, help="output folder")
     p.add_argument("--bvh-scale", type=float, default=None, help="metres per BVH unit (default: guessed)")

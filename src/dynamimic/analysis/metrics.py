@@ -151,7 +151,7 @@ def swings_changed(motion, robot: RobotModel, reference) -> list[dict]:
 
 def dynamics_metrics(motion, robot: RobotModel, reference=None, step_times: np.ndarray | None = None,
                      dt: float | None = None) -> dict:
-    """The `dynamics` object of metrics.json (see the README for each field)."""
+    """The `dynamics` object of metrics.json (docs/reference.md describes each field)."""
     dt = float(motion.t[1] - motion.t[0]) if dt is None else dt
     placements = parent_placements(motion, robot)
     positions = vertex_positions(motion, robot, placements)

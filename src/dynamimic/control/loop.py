@@ -64,7 +64,7 @@ class DivergenceError(RuntimeError):
 
 @dataclass
 class Motion:
-    """The dynamic result, in the arrays of motion.npz (see the README)."""
+    """The dynamic result, in the arrays of motion.npz (docs/reference.md)."""
 
     t: np.ndarray
     q: np.ndarray

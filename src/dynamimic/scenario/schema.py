@@ -1,4 +1,4 @@
-"""The scenario file: one YAML document that describes a whole run (see the README for the format).
+"""The scenario file: one YAML document that describes a whole run (docs/reference.md lists its keys).
 
 Validation happens in two passes, both before any computation, and every error names the file, the
 line and the key:
