@@ -9,10 +9,10 @@ from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
-from tqdm import tqdm
 
 from ..errors import InputError
 from ..io import write_npz
+from ..progress import progress as progress_over
 from ..robot.model import RobotModel
 from .balance import BalanceTask, height_target, over_the_soles
 from .contacts import flat_on_floor
@@ -277,7 +277,7 @@ def run_inverse_dynamics(robot: RobotModel, reference: ReferenceTrajectory, stac
     # (what every iteration reads bound once: the loop's own work is ~10 % of a step)
     column = {frame: j for j, frame in enumerate(frames)}
     dt, clock, com = options.dt, time.perf_counter, idyn.views.com
-    bar = tqdm(range(steps), desc="inverse dynamics", unit="step", disable=not progress if progress is not None else None)
+    bar = progress_over(range(steps), "inverse dynamics", "step", progress)
     for k in bar:
         t = k * dt
         start = clock()

@@ -9,7 +9,6 @@ Pinocchio's frame Jacobians. Each frame starts from the previous frame's solutio
 
 from __future__ import annotations
 
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,11 +16,11 @@ from pathlib import Path
 import daqp
 import numpy as np
 import pinocchio as pin
-from tqdm import tqdm
 
 from ..errors import InputError
 from ..io import write_npz
 from ..mocap.bodies import BodyTrajectories
+from ..progress import progress as progress_over
 from ..robot.model import RobotModel
 from .calibration import Calibration, calibrate, targets
 from .contacts import detect_contacts
@@ -193,9 +192,8 @@ def retarget(bodies: BodyTrajectories, robot: RobotModel, progress: bool | None 
         q = q_next
         if converged:
             break
-    show = sys.stderr.isatty() if progress is None else progress
     start = time.perf_counter()
-    for t in tqdm(range(T), desc="retarget", unit="frame", disable=not show, leave=False):
+    for t in progress_over(range(T), "retarget", "frame", progress, leave=False):
         q, it = ik.solve(q, P[t], R[t], max_iter=max_iter)
         iterations += it
         q_all[t] = q
