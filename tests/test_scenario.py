@@ -66,6 +66,8 @@ INVALID = [
                    "    priority: 20\n", 5, "edits[0].foot", "not a sole"),
     ("bad type", "dynamics:\n  dt: fast\n", 3, "dynamics.dt", "valid number"),
     ("no runs", "dynamics:\n  max_runs: 0\n", 3, "dynamics.max_runs", "greater than 0"),
+    ("control period of a second", "dynamics:\n  dt: 1\n", 3, "dynamics.dt", "less than or equal to 0.01"),
+    ("infinite gain", "stack:\n  posture: {kp: .inf}\n", 3, "stack.posture.kp", "finite number"),
 ]
 
 
@@ -79,6 +81,58 @@ def test_invalid_scenarios_name_file_line_and_key_and_write_nothing(demo_folder,
     assert f"{path}:{line}: {key}:" in err, err
     assert message in err, err
     assert not out.exists()
+
+
+BAD_OPTIONS = [
+    (["--dt", "0"], "--dt: expected a number in (0, 0.01] s"),
+    (["--dt", "nan"], "--dt: expected a number in (0, 0.01] s"),
+    (["--dt", "1"], "--dt: expected a number in (0, 0.01] s"),
+    (["--duration", "-1"], "--duration: expected a number in (0, 1e+09]"),
+    (["--duration", "inf"], "--duration: expected a number in (0, 1e+09]"),
+    (["--posture-kp", "-5"], "--posture-kp: expected a number"),
+    (["--bvh-scale", "nan"], "--bvh-scale: expected a number"),
+]
+
+
+@pytest.mark.parametrize("options,message", BAD_OPTIONS, ids=[" ".join(o) for o, _ in BAD_OPTIONS])
+def test_an_option_out_of_range_is_refused_before_any_work(demo_folder, tmp_path, capsys, options, message):
+    out = tmp_path / "out"
+    with pytest.raises(SystemExit) as stop:
+        main(["run", "--mocap", str(demo_folder / "demo_dance.bvh"), "-o", str(out), *options])
+    assert stop.value.code == 2 and message in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_a_duration_beyond_the_clip_and_an_unusable_output_folder_are_refused(demo_folder, tmp_path, capsys):
+    clip = str(demo_folder / "demo_dance.bvh")
+    assert main(["run", "--mocap", clip, "-o", str(tmp_path / "o"), "--duration", "100"]) == 2
+    assert "--duration: 100 s is longer than the clip (9.99 s)" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+    a_file = tmp_path / "a_file"
+    a_file.write_text("")
+    for out, message in (("", "an output folder is needed"), (str(a_file), "is a file"),
+                         (str(a_file / "under"), "is a file, so no folder can be made under it")):
+        assert main(["run", "--mocap", clip, "-o", out]) == 2
+        assert message in capsys.readouterr().err
+    assert a_file.read_text() == ""
+
+
+YAML_REFUSED = [
+    ("a key twice", "dynamics:\n  dt: 0.001\n  dt: 0.002\n", ":4: dt: given twice (first at line 3)"),
+    ("an alias bomb", "a: &a [x, x, x, x, x, x, x, x, x]\nb: &b [*a, *a, *a, *a, *a, *a, *a, *a, *a]\n"
+                      "c: [*b, *b, *b, *b, *b, *b, *b, *b, *b]\n", ":2: YAML anchors and aliases"),
+    ("a Python tag", "dynamics: !!python/object/apply:os.system ['true']\n", "not valid YAML"),
+]
+
+
+@pytest.mark.parametrize("case,body,message", YAML_REFUSED, ids=[c[0] for c in YAML_REFUSED])
+def test_yaml_that_could_mislead_or_explode_is_refused_with_its_line(demo_folder, tmp_path, capsys, case, body,
+                                                                      message):
+    path = write(demo_folder, f"refused_{case.replace(' ', '_')}.yaml", "mocap: demo_dance.bvh\n" + body)
+    assert main(["run", str(path), "-o", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert f"{path}" in err and message in err, err
+    assert not (tmp_path / "o").exists()
 
 
 def test_missing_mocap_and_broken_yaml(demo_folder, tmp_path, capsys):

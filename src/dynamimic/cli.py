@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
 from .errors import InputError
+from .io import check_output_folder
 
 
 def _retarget(clip: Path, robot_name: str, out: Path, bvh_scale: float | None):
@@ -34,7 +36,7 @@ def _summary(report: dict) -> str:
 
 
 def cmd_retarget(args) -> None:
-    _, report = _retarget(Path(args.clip), args.robot, Path(args.output), args.bvh_scale)
+    _, report = _retarget(Path(args.clip), args.robot, check_output_folder(Path(args.output)), args.bvh_scale)
     print(_summary(report))
     print(f"wrote {Path(args.output) / 'reference.npz'} and {Path(args.output) / 'retarget.json'}")
 
@@ -108,7 +110,7 @@ def cmd_run(args) -> None:
         if not Path(args.mocap).is_file():
             raise InputError(str(args.mocap), "mocap file not found")
         loaded = _scenario_from_options(args)
-    _run_scenario(loaded, Path(args.output), args.duration)
+    _run_scenario(loaded, check_output_folder(Path(args.output)), args.duration)
 
 
 def cmd_demo(args) -> None:
@@ -117,7 +119,7 @@ def cmd_demo(args) -> None:
     from .mocap.demo import write_demo_dance
     from .scenario import read_scenario
 
-    out = Path(args.output)
+    out = check_output_folder(Path(args.output))
     out.mkdir(parents=True, exist_ok=True)
     clip = write_demo_dance(out / "demo_dance.bvh")
     scenario = out / "scenario.yaml"
@@ -187,18 +189,46 @@ def cmd_analyze(args) -> None:
     print(f"wrote {folder / 'analysis.json'} and {', '.join(str(p) for p in written)}")
 
 
+def _number(low: float, high: float, unit: str = "", low_open: bool = True):
+    """An argparse type: a finite number in (low, high] (or [low, high] with `low_open` False)."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        inside = (value > low if low_open else value >= low) and value <= high   # (False for NaN)
+        if not inside:
+            bounds = f"{'(' if low_open else '['}{low:g}, {high:g}]" if math.isfinite(high) else \
+                f"{'above' if low_open else 'at least'} {low:g}"
+            raise argparse.ArgumentTypeError(f"expected a number {'in ' if math.isfinite(high) else ''}{bounds}"
+                                             f"{' ' + unit if unit else ''}, got {text!r}")
+        return value
+    return parse
+
+
+POSITIVE = _number(0.0, 1e9)   # (finite: 1e9 bounds gains, scales and durations far beyond any use)
+
+
 def _positive_int(text: str) -> int:
     if not text.isdigit() or int(text) < 1:
         raise argparse.ArgumentTypeError(f"expected a whole number of at least 1, got {text!r}")
     return int(text)
 
 
+def _bounded_int(low: int, high: int):
+    def parse(text: str) -> int:
+        if not text.isdigit() or not low <= int(text) <= high:
+            raise argparse.ArgumentTypeError(f"expected a whole number from {low} to {high}, got {text!r}")
+        return int(text)
+    return parse
+
+
 def _dynamics_arguments(p) -> None:
     p.add_argument("--robot", default="talos")
-    p.add_argument("--dt", type=float, default=1e-3, help="control period, s (default 0.001)")
-    p.add_argument("--duration", type=float, default=None,
+    p.add_argument("--dt", type=_number(0.0, 0.01, "s"), default=1e-3, help="control period, s (default 0.001)")
+    p.add_argument("--duration", type=POSITIVE, default=None,
                    help="simulate only the first seconds (also with a scenario file)")
-    p.add_argument("--posture-kp", type=float, default=100.0, help="posture gain λp, 1/s² (λv = 2√λp)")
+    p.add_argument("--posture-kp", type=POSITIVE, default=100.0, help="posture gain λp, 1/s² (λv = 2√λp)")
     p.add_argument("--feedforward", action="store_true", help="add q̈* to the posture PD (eq. 17 has none)")
     p.add_argument("--no-friction", action="store_true", help="leave tangential forces free, as the paper")
     p.add_argument("--no-torque-limits", action="store_true")
@@ -218,7 +248,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("clip", help="a .bvh file or a 6D-body .csv file")
     p.add_argument("--robot", default="talos")
     p.add_argument("-o", "--output", required=True, help="output folder")
-    p.add_argument("--bvh-scale", type=float, default=None,
+    p.add_argument("--bvh-scale", type=POSITIVE, default=None,
                    help="metres per BVH unit (default: guessed; CMU units for cgspeed skeletons)")
     p.set_defaults(func=cmd_retarget)
     p = sub.add_parser("run", help="a scenario file, or a mocap clip with the default stack: retargeting, "
@@ -226,12 +256,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scenario", nargs="?", default=None, help="a scenario YAML file (see docs/reference.md)")
     p.add_argument("--mocap", default=None, help="a .bvh or 6D-body .csv clip, run with the default stack")
     p.add_argument("-o", "--output", required=True, help="output folder")
-    p.add_argument("--bvh-scale", type=float, default=None, help="metres per BVH unit (default: guessed)")
+    p.add_argument("--bvh-scale", type=POSITIVE, default=None, help="metres per BVH unit (default: guessed)")
     _dynamics_arguments(p)
     p.set_defaults(func=cmd_run)
     p = sub.add_parser("demo", help="the embedded demo dance with the paper's three edits")
     p.add_argument("-o", "--output", default="out/demo", help="output folder (default out/demo)")
-    p.add_argument("--duration", type=float, default=None, help="simulate only the first seconds")
+    p.add_argument("--duration", type=POSITIVE, default=None, help="simulate only the first seconds")
     p.set_defaults(func=cmd_demo)
     p = sub.add_parser("analyze", help="frequency, PD-filtering and ZMP analysis of a run folder (paper §VI)")
     p.add_argument("folder", help="a folder written by run or demo (reference.npz, motion.npz)")
@@ -247,7 +277,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("motion", help="a motion.npz written by run or demo")
     p.add_argument("-o", "--output", default=None, help="the .mp4 to write (default: beside motion.npz)")
     p.add_argument("--robot", default=None, help="default: the robot named in motion.npz")
-    p.add_argument("--fps", type=int, default=30)
+    p.add_argument("--fps", type=_bounded_int(1, 240), default=30, help="frames per second of the video (1-240)")
     p.set_defaults(func=cmd_video)
     return parser
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -23,3 +24,27 @@ def write_npz(path: Path, **arrays) -> None:
     tmp = path.with_name(path.name + ".partial.npz")
     np.savez(tmp, **arrays)
     os.replace(tmp, path)
+
+
+def check_output_folder(path: Path, option: str = "-o") -> Path:
+    """`path` if a run can write its outputs there, else an InputError naming the option, before any
+    work: not empty (`-o ""` would be the current folder), not a file, under a folder (not a file) that
+    this user may write in. Nothing is created."""
+    from .errors import InputError
+
+    if str(path).strip() == "" or str(path) == ".":
+        raise InputError(option, "an output folder is needed (the current folder is not taken by accident: "
+                                 "give its name)")
+    if path.exists() and not path.is_dir():
+        raise InputError(f"{option} {path}", "is a file; an output folder was expected")
+    existing = path
+    while not existing.exists():
+        existing = existing.parent
+    if not existing.is_dir():
+        raise InputError(f"{option} {path}", f"{existing} is a file, so no folder can be made under it")
+    try:   # (a probe file, gone once closed: permissions alone miss read-only mounts and /proc)
+        with tempfile.TemporaryFile(dir=existing):
+            pass
+    except OSError as e:
+        raise InputError(f"{option} {path}", f"cannot write in {existing}: {e.strerror}") from None
+    return path

@@ -13,9 +13,9 @@ from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
-import yaml
 
 from ..errors import InputError
+from ..yamlfile import parse_yaml
 
 ROBOTS_DIR = Path(__file__).parent / "robots"
 ERD_PREFIX = "example-robot-data/"
@@ -151,9 +151,10 @@ def load_robot(name_or_path: str) -> RobotModel:
             raise InputError("--robot", f"unknown robot {name_or_path!r}; available: {', '.join(available_robots())}")
     where = str(path)
     try:
-        spec = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as e:
-        raise InputError(where, f"cannot read robot YAML: {e}") from None
+        text = path.read_text()
+    except OSError as e:
+        raise InputError(where, f"cannot read robot YAML: {e.strerror}") from None
+    spec, _ = parse_yaml(text, where)
     if not isinstance(spec, dict):
         raise InputError(where, "expected a mapping at the top level")
     known = {"name", "urdf", "srdf", "reference_posture", "calibration_posture", "contacts", "joint_groups", "mocap_map"}

@@ -90,6 +90,9 @@ def prepare(loaded: LoadedScenario):
 def execute(loaded: LoadedScenario, duration: float | None = None, progress: bool | None = True) -> ScenarioRun:
     spec = loaded.spec
     robot, bodies = prepare(loaded)
+    clip = (bodies.frames - 1) / bodies.fs
+    if duration is not None and duration > clip + 1e-9:
+        raise InputError("--duration", f"{duration:g} s is longer than the clip ({clip:.2f} s)")
     reference_motion, report, hit = cached_retarget(bodies, robot, loaded.mocap_path, spec.retarget.bvh_scale)
     report = {**report, "mocap": str(loaded.mocap_path), "cached": hit}
     reference = ReferenceTrajectory(reference_motion, robot)   # the demonstration: what the metrics compare to

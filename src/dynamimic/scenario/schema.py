@@ -15,13 +15,16 @@ from pathlib import Path
 from typing import Annotated, Literal, Union
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, PositiveFloat, PositiveInt, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, PositiveInt, ValidationError, model_validator
 
 from ..control.edits import AXES
 from ..control.reshape import MAX_RUNS
 from ..errors import InputError
+from ..yamlfile import parse_yaml
 
 Axis = Literal["x", "y", "z", "roll", "pitch", "yaw"]
+Positive = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
+ControlPeriod = Annotated[float, Field(gt=0.0, le=0.01, allow_inf_nan=False)]   # s: 100 Hz at the slowest
 WindowSpec = Union[tuple[float, float], Literal["auto"]]
 
 
@@ -30,12 +33,12 @@ class _Strict(BaseModel):
 
 
 class RetargetSpec(_Strict):
-    bvh_scale: PositiveFloat | None = None
+    bvh_scale: Positive | None = None
 
 
 class DynamicsSpec(_Strict):
-    dt: PositiveFloat = 0.001
-    duration: PositiveFloat | None = None
+    dt: ControlPeriod = 0.001
+    duration: Positive | None = None
     friction: bool = True
     torque_limits: bool = True
     joint_limits: bool = True
@@ -46,25 +49,25 @@ class DynamicsSpec(_Strict):
 
 class GroupSpec(_Strict):
     priority: float | None = None
-    kp: PositiveFloat | None = None
+    kp: Positive | None = None
 
 
 class PostureSpec(_Strict):
     priority: float = 100.0
-    kp: PositiveFloat = 100.0
+    kp: Positive = 100.0
     groups: dict[str, GroupSpec] = {}
 
 
 class BalanceSpec(_Strict):
     priority: float = 60.0           # the COM's x-y over the soles
     height_priority: float = 62.0    # its height
-    kp: PositiveFloat = 100.0
+    kp: Positive = 100.0
 
 
 class SwingSpec(_Strict):
     priority: float = 61.0              # a swinging sole's position
     orientation_priority: float = 65.0  # its orientation
-    kp: PositiveFloat = 400.0
+    kp: Positive = 400.0
 
 
 class StackSpec(_Strict):
@@ -81,7 +84,7 @@ class ConstantOffset(_Strict):
 class SinusoidOffset(_Strict):
     kind: Literal["sinusoid"]
     amplitude: list[float]
-    frequency: PositiveFloat | Literal["auto"]
+    frequency: Positive | Literal["auto"]
     phase: float | Literal["auto"] = "auto"
 
 
@@ -110,7 +113,7 @@ class OperationalEdit(_Strict):
     window: WindowSpec
     priority: float
     offset: Offset
-    kp: PositiveFloat = 100.0
+    kp: Positive = 100.0
     ramp: float = Field(0.3, ge=0.0)
     oscillation_of: str | None = None   # joint whose oscillation windows/frequency/phase `auto` follows
 
@@ -122,7 +125,7 @@ class SlideEdit(_Strict):
     window: WindowSpec
     priority: float
     displacement: tuple[float, float] = (0.0, 0.0)
-    kp: PositiveFloat = 400.0
+    kp: Positive = 400.0
 
 
 Edit = Annotated[Union[OperationalEdit, SlideEdit], Field(discriminator="task")]
@@ -163,13 +166,7 @@ def read_scenario(path: Path) -> LoadedScenario:
         text = path.read_text()
     except OSError as e:
         raise InputError(str(path), f"cannot read the scenario: {e.strerror}") from None
-    try:
-        node = yaml.compose(text, Loader=yaml.SafeLoader)
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        line = f":{mark.line + 1}" if mark else ""
-        raise InputError(f"{path}{line}", f"not valid YAML: {getattr(e, 'problem', e)}") from None
+    data, node = parse_yaml(text, str(path))
     if not isinstance(data, dict):
         raise InputError(f"{path}:1", "expected a mapping of keys (mocap, robot, dynamics, stack, edits)")
     lines = _key_lines(node)
