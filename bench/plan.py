@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import json
 import os
-import platform
 import subprocess
 import sys
 import time
@@ -22,6 +21,8 @@ from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+from step import machine  # noqa: E402  (bench/ is the script's folder, on sys.path)
 
 REPO = Path(__file__).resolve().parents[1]
 MOCAP = REPO.parent / "shared" / "data" / "mocap"
@@ -82,7 +83,7 @@ def one(clip: str, planned: bool) -> dict:
 def main(names: list[str]) -> None:
     clips = names or ["demo", *sorted(p.name for p in MOCAP.glob("*.bvh"))]
     results = json.loads(RESULTS.read_text()) if RESULTS.is_file() else {"clips": {}}
-    results["machine"] = f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores"
+    results["machine"] = machine()
     for i, clip in enumerate(clips):
         figures = {}
         for planned in ([True, False] if i % 2 == 0 else [False, True]):   # alternated sides

@@ -170,15 +170,15 @@ def test_a_plans_knots_stay_within_the_joint_limits(talos, step_plan):
 
 def test_a_sole_in_the_air_at_the_start_is_put_flat_and_clear_of_the_floor(talos):
     """A capture can start on one foot with the other tilted so far that a corner of the robot's sole
-    is under the floor (05_02: 60° off flat): the start lifts and flattens it, the sole down stays put."""
+    is under the floor (05_02: 60° off flat, 5 cm under): the start lifts and flattens it, the sole
+    down stays put."""
     from dynamimic.control.contacts import CLEAR_HEIGHT, flat_on_floor
 
     model, data = talos.model, talos.model.createData()
     left, right = talos.contact("left_sole_link"), talos.contact("right_sole_link")
     q = talos.q_reference.copy()
     names = talos.actuated_joint_names
-    q[7 + names.index("leg_left_3_joint")] -= 0.4    # the left thigh forward, its ankle pitched 0.8 rad
-    q[7 + names.index("leg_left_5_joint")] += 0.8
+    q[7 + names.index("leg_left_5_joint")] += 0.8    # the left ankle pitched 0.8 rad: a corner 4 cm under
     started = flat_on_floor(talos, q, [right.frame_id])
     pin.framesForwardKinematics(model, data, started)
     up, down = data.oMf[left.frame_id], data.oMf[right.frame_id]

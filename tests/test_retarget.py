@@ -116,3 +116,34 @@ def test_cli_bad_input_is_a_clear_error(tmp_path, capsys):
     assert main(["retarget", str(bad), "-o", str(tmp_path / "out")]) == 2
     assert f"{bad}:5" in capsys.readouterr().err
     assert not (tmp_path / "out" / "reference.npz").exists()
+
+
+def test_a_damaged_cache_entry_is_recomputed_and_said(tmp_path, monkeypatch, capsys, demo_bvh, talos):
+    """A truncated or shortened entry is never used: its digest (written last) does not match; the
+    retargeting is done again, a line says so, and the entry is whole again."""
+    from dynamimic.mocap import load_mocap
+    from dynamimic.retarget.cache import cached_retarget, cache_root, retarget_key
+
+    monkeypatch.setenv("DYNAMIMIC_CACHE", str(tmp_path / "cache"))
+    bodies = load_mocap(demo_bvh)
+    first, _, hit = cached_retarget(bodies, talos, demo_bvh, None)
+    assert not hit
+    entry = cache_root() / "retarget" / retarget_key(demo_bvh, None, talos)
+    for damage in (lambda b: b[: len(b) // 2], lambda b: b[:-1] + bytes([b[-1] ^ 1])):
+        data = (entry / "reference.npz").read_bytes()
+        (entry / "reference.npz").write_bytes(damage(data))
+        again, _, hit = cached_retarget(bodies, talos, demo_bvh, None)
+        assert not hit and "damaged or incomplete" in capsys.readouterr().err
+        assert np.array_equal(again.q, first.q)
+    assert cached_retarget(bodies, talos, demo_bvh, None)[2]
+
+
+def test_a_cache_where_no_folder_can_be_is_named_before_any_work(tmp_path, monkeypatch, capsys, demo_bvh):
+    from dynamimic.cli import main
+
+    a_file = tmp_path / "a_file"
+    a_file.write_text("")
+    monkeypatch.setenv("DYNAMIMIC_CACHE", str(a_file))
+    assert main(["run", "--mocap", str(demo_bvh), "-o", str(tmp_path / "out")]) == 2
+    assert "DYNAMIMIC_CACHE (the retargeting cache" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()

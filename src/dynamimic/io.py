@@ -5,14 +5,20 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
 
 
 def write_json(path: Path, obj: dict) -> None:
+    write_text(path, json.dumps(obj, indent=2) + "\n")
+
+
+def write_text(path: Path, text: str) -> None:
     tmp = path.with_name(path.name + ".partial")
-    tmp.write_text(json.dumps(obj, indent=2) + "\n")
+    tmp.write_text(text)
     os.replace(tmp, path)
 
 
@@ -48,3 +54,18 @@ def check_output_folder(path: Path, option: str = "-o") -> Path:
     except OSError as e:
         raise InputError(f"{option} {path}", f"cannot write in {existing}: {e.strerror}") from None
     return path
+
+
+def read_npz(path: Path, what: str, keys: tuple[str, ...], optional: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
+    """The arrays `keys` (and those of `optional` that are there) of an .npz; an InputError naming the
+    file where it cannot be read (missing, truncated, not a zip) or lacks one of `keys`."""
+    from .errors import InputError
+
+    try:
+        with np.load(path) as z:
+            missing = [k for k in keys if k not in z.files]
+            if missing:
+                raise InputError(str(path), f"not a {what}: missing {', '.join(missing)}")
+            return {k: z[k] for k in (*keys, *(k for k in optional if k in z.files))}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as e:
+        raise InputError(str(path), f"cannot read a {what} (truncated or not one?): {e}") from None

@@ -20,7 +20,8 @@ import pinocchio as pin
 from ..robot.model import ContactSurface
 from ._rows import SoleRows
 
-CLEAR_HEIGHT = 0.02   # m: the least height of a sole off the floor at the start (flat_on_floor)
+CLEAR_HEIGHT = 0.02       # m: the least height of a sole put flat off the floor at the start (flat_on_floor)
+MAX_CORNER_DEPTH = 0.01   # m: how deep a corner of a sole in the air may start under the floor
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
@@ -77,8 +78,9 @@ def _pyramid(mu: float) -> np.ndarray:
 
 def flat_on_floor(robot, q: np.ndarray, frame_ids: list[int]) -> np.ndarray:
     """q moved so that the given soles lie flat on z = 0, their x, y and yaw unchanged, and the robot's
-    other soles flat at their height, at least CLEAR_HEIGHT (a captured foot in the air can be tilted
-    so far that a corner of the robot's sole is under the floor: 05_02 starts with one 60° off flat).
+    other soles that have a corner more than MAX_CORNER_DEPTH under the floor flat at their height, at
+    least CLEAR_HEIGHT (a captured foot in the air can be tilted so far: 05_02 starts with one 60° off
+    flat and a corner 5 cm under; a toe-off grazing the floor is left as it is).
 
     First a vertical shift by the given soles' mean height, then, for what is left (a sole tilted, or
     the soles at different heights), damped Gauss-Newton steps on the whole configuration: the least
@@ -90,8 +92,11 @@ def flat_on_floor(robot, q: np.ndarray, frame_ids: list[int]) -> np.ndarray:
     q = q.copy()
     q[2] -= np.mean([data.oMf[f].translation[2] for f in frame_ids])
     pin.framesForwardKinematics(model, data, q)
-    heights = {c.frame_id: 0.0 if c.frame_id in frame_ids else max(CLEAR_HEIGHT, data.oMf[c.frame_id].translation[2])
-               for c in robot.contacts}
+    heights = {f: 0.0 for f in frame_ids}
+    for c in robot.contacts:   # the soles in the air with a corner under the floor
+        M = data.oMf[c.frame_id]
+        if c.frame_id not in heights and min(M.act(vertex)[2] for vertex in c.vertices) < -MAX_CORNER_DEPTH:
+            heights[c.frame_id] = max(CLEAR_HEIGHT, M.translation[2])
     for _ in range(30):
         pin.computeJointJacobians(model, data, q)
         pin.updateFramePlacements(model, data)

@@ -11,7 +11,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import InputError
-from ..io import write_npz
+from ..io import read_npz, write_npz
 from ..progress import progress as progress_over
 from ..robot.model import RobotModel
 from .balance import BalanceTask, height_target, over_the_soles
@@ -103,16 +103,8 @@ class Motion:
     def load(cls, path) -> "Motion":
         """Read a motion.npz; a missing file, a missing array or a non-finite value is an InputError."""
         path = Path(path)
-        try:
-            z = np.load(path)
-        except (OSError, ValueError) as e:
-            raise InputError(str(path), f"cannot read a motion.npz: {e}") from None
-        with z:
-            missing = [k for k in cls._ARRAYS if k not in z.files]
-            if missing:
-                raise InputError(str(path), f"not a motion.npz: missing {', '.join(missing)}")
-            arrays = {k: z[k] for k in cls._ARRAYS}
-            robot = str(z["robot"]) if "robot" in z.files else ""
+        arrays = read_npz(path, "motion.npz", cls._ARRAYS, ("robot",))
+        robot = str(arrays.pop("robot", ""))
         for k, a in arrays.items():
             if a.dtype.kind == "f" and not np.all(np.isfinite(a)):
                 raise InputError(f"{path}: {k}", "contains NaN or infinite values")

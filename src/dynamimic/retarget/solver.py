@@ -18,7 +18,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import InputError
-from ..io import write_npz
+from ..io import read_npz, write_npz
 from ..mocap.bodies import BodyTrajectories
 from ..progress import progress as progress_over
 from ..robot.model import RobotModel
@@ -47,14 +47,7 @@ class ReferenceMotion:
     def load(cls, path) -> "ReferenceMotion":
         """Read a reference.npz; a missing file or array, or a non-finite q, is an InputError."""
         keys = ("t", "q", "fs", "joint_names", "contact", "contact_frames")
-        try:
-            with np.load(path) as z:
-                missing = [k for k in keys if k not in z.files]
-                if missing:
-                    raise InputError(str(path), f"not a reference.npz: missing {', '.join(missing)}")
-                t, q, fs, names, contact, frames = (z[k] for k in keys)
-        except (OSError, ValueError) as e:
-            raise InputError(str(path), f"cannot read a reference.npz: {e}") from None
+        t, q, fs, names, contact, frames = read_npz(path, "reference.npz", keys).values()
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(t))):
             raise InputError(f"{path}: q", "contains NaN or infinite values")
         return cls(t, q, float(fs), [str(s) for s in names], contact, [str(s) for s in frames])
