@@ -59,7 +59,7 @@ def test_cmu_units_axes_and_tpose(require_clip):
     hips = bodies.position("Hips")
     assert 0.85 < np.median(hips[:, 2]) < 1.05     # metres, Z up
     speed = np.linalg.norm(hips[-1, :2] - hips[0, :2]) / (bodies.frames / bodies.fs)
-    assert 1.0 < speed < 1.4                       # the README's 1.2 m/s walk
+    assert 1.0 < speed < 1.4                       # a 1.2 m/s walk
 
 
 @pytest.fixture
@@ -77,7 +77,11 @@ MALFORMED = {
     "wrong channel count": (SMALL.replace("1 2 3 90 0 0 0 0 0", "1 2 3 90 0 0 0 0"), ":19", "expected 9 numbers, found 8"),
     "unknown channel": (SMALL.replace("Xrotation Yrotation Zrotation", "Xrotation Wrotation Zrotation"), ":9", "unknown channel 'Wrotation'"),
     "non-numeric value": (SMALL.replace("1 2 3 90", "1 two 3 90"), ":19", "'two', expected a number"),
-    "zero frame time": (SMALL.replace("Frame Time: 0.01", "Frame Time: 0"), ":18", "positive number"),
+    "zero frame time": (SMALL.replace("Frame Time: 0.01", "Frame Time: 0"), ":18", "expected 0.0001 to 1 s"),
+    "a frame time of 1e6 s": (SMALL.replace("Frame Time: 0.01", "Frame Time: 1e6"), ":18", "expected 0.0001 to 1 s"),
+    "a trillion frames": (SMALL.replace("Frames: 2", "Frames: 1000000000000"), ":17", "expected 2 to 1000000"),
+    "a root at 1e300": (SMALL.replace("1 2 3 90", "1e300 2 3 90"), ":19", "at most 1e+06 in size"),
+    "a joint twice": (SMALL.replace("JOINT Chest", "JOINT Hips"), ":6", "declared twice (first at line 2)"),
     "NaN value": (SMALL.replace("0 0 0 0 0 0 90 0 90", "0 0 0 nan 0 0 90 0 90"), ":20", "finite number"),
     "no MOTION": (SMALL.split("MOTION")[0], "", "no MOTION"),
     "unbalanced braces": (SMALL.replace("  }\n}\nMOTION", "  }\nMOTION"), "", "closed"),
@@ -93,3 +97,11 @@ def test_malformed_files_name_file_and_line(tmp_path, case):
     message = str(err.value)
     assert str(path) + line in message
     assert expected in message
+
+
+def test_a_byte_order_mark_and_crlf_line_ends_read_as_the_plain_file(tmp_path):
+    plain, marked = tmp_path / "plain.bvh", tmp_path / "marked.bvh"
+    plain.write_text(SMALL)
+    marked.write_bytes(b"\xef\xbb\xbf" + SMALL.replace("\n", "\r\n").encode())
+    a, b = read_bvh(plain, scale=0.01, tpose_frame0=False), read_bvh(marked, scale=0.01, tpose_frame0=False)
+    assert a.names == b.names and np.array_equal(a.poses, b.poses)

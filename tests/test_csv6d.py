@@ -31,6 +31,9 @@ BAD = {
     "quaternion": (GOOD.replace("0.02,Hips,0,0,1,0,0,0,1", "0.02,Hips,0,0,1,0,0,0,2"), ":4", "quaternion norm"),
     "duplicate body": (GOOD + "0.02,Hips,0,0,1,0,0,0,1\n", ":5", "appears twice"),
     "uneven time": (GOOD.replace("0.02,", "0.05,"), "", "uniformly"),
+    "time going back": (GOOD.replace("0.01,", "0.03,"), ":4", "time 0.02 comes after time 0.03"),
+    "a position of 1e300": (GOOD.replace("0.01,Hips,0,0,1", "0.01,Hips,1e300,0,1"), ":3", "at most 1e+06"),
+    "samples 10 s apart": (GOOD.replace("0.01,", "10,").replace("0.02,", "20,"), "", "expected 0.0001 to 1 s"),
 }
 
 

@@ -692,7 +692,8 @@ def test_trajectories_at_many_instants_are_those_at_each_instant(talos):
     # numpy and pow(x, 2) in Python, 1 ulp apart at 0.1 % of values)
     trajectories = [keyframes([0.2, 0.5, 1.6], [[0.0, 1.0], [0.3, -0.2], [0.1, 0.4]]), keyframes([0.5], [[2.0]]),
                     sinusoid([0.01, 0.02], 1.7, np.array([0.3, -1.0]), 0.1), constant([0.1, -0.3]),
-                    faded(sinusoid([0.01], 2.0), Window(0.3, 1.5), 0.3), faded(constant([0.1]), Window(0.5, 0.5), 0.3)]
+                    faded(sinusoid([0.01], 2.0), Window(0.3, 1.5), 0.3), faded(constant([0.1]), Window(0.5, 0.5), 0.3),
+                    faded(constant([0.1]), Window(0.6, 1.2), 0.3)]   # (a window of two ramps: no plateau)
     for trajectory in trajectories:
         many = trajectory(times)
         for k, t in enumerate(times):
@@ -708,6 +709,9 @@ def test_trajectories_at_many_instants_are_those_at_each_instant(talos):
     np.testing.assert_allclose(trajectories[0](0.775)[1], np.array([-0.2, 0.6]) * 30 * u * u * (1 - u) ** 2 / span)
     s = 2 * np.pi * 1.7 * (times - 0.1)[:, None] + [0.3, -1.0]
     np.testing.assert_allclose(trajectories[2](times)[0], [0.01, 0.02] * np.sin(s), rtol=1e-14)
+    peak = trajectories[-1](np.array([0.6, 0.9, 1.2]))
+    np.testing.assert_allclose(peak[0][:, 0], [0.0, 0.1, 0.0], atol=1e-15)
+    np.testing.assert_allclose(peak[1][:, 0], 0.0, atol=1e-12)
 
     reference = ReferenceTrajectory(standing_reference(talos, 2.5, {"arm_right_4_joint": -1.2}), talos)
     stack = Stack([ContactSchedule(c.frame, [Window(-np.inf, np.inf)]) for c in talos.contacts])

@@ -68,6 +68,8 @@ INVALID = [
     ("no runs", "dynamics:\n  max_runs: 0\n", 3, "dynamics.max_runs", "greater than 0"),
     ("control period of a second", "dynamics:\n  dt: 1\n", 3, "dynamics.dt", "less than or equal to 0.01"),
     ("infinite gain", "stack:\n  posture: {kp: .inf}\n", 3, "stack.posture.kp", "finite number"),
+    ("negative priority", "edits:\n  - task: slide\n    name: s\n    foot: left_sole_link\n    window: [1, 2]\n"
+                          "    priority: -5\n", 7, "edits[0].priority", "greater than or equal to 0"),
 ]
 
 

@@ -33,16 +33,18 @@ def axes_mask(axes: Sequence[str]) -> np.ndarray:
 
 
 def envelope(window: Window, ramp: float) -> Trajectory:
-    """0 outside the window, 1 inside, minimum-jerk ramps of `ramp` s at both ends (scalar)."""
-    ramp = min(ramp, (window.end - window.start) / 2)
-    times = [window.start, window.start + ramp, window.end - ramp, window.end]
-    if ramp <= 0:
+    """0 outside the window, 1 inside, minimum-jerk ramps of `ramp` s at both ends (scalar); a window
+    of at most two ramps rises to 1 at its middle and falls again."""
+    middle = (window.start + window.end) / 2
+    if min(ramp, middle - window.start) <= 0:
         def step(t):
             t = instants(t)
             inside = np.where((window.start <= t) & (t <= window.end), 1.0, 0.0)
             return inside, 0.0 * inside, 0.0 * inside
         return step
-    return keyframes(times, [[0.0], [1.0], [1.0], [0.0]])
+    if window.start + ramp >= middle - 1e-9:   # no plateau: up to 1 at the middle and down again
+        return keyframes([window.start, middle, window.end], [[0.0], [1.0], [0.0]])
+    return keyframes([window.start, window.start + ramp, window.end - ramp, window.end], [[0.0], [1.0], [1.0], [0.0]])
 
 
 def faded(offset: Trajectory, window: Window, ramp: float) -> Trajectory:

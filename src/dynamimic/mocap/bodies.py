@@ -7,6 +7,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 
+# What a capture file may hold, within physical sense (its readers refuse the rest with the line)
+MAX_FRAMES = 10**6          # 2.3 h at 120 Hz
+MIN_FRAME_TIME = 1e-4       # s: 10 kHz
+MAX_FRAME_TIME = 1.0        # s: 1 Hz
+MAX_VALUE = 1e6             # any number of the file (cm: 10 km; degrees: 2800 turns)
+
+
 @dataclass
 class BodyTrajectories:
     """6D poses of human bodies over time.

@@ -15,7 +15,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..errors import InputError
-from .bodies import BodyTrajectories
+from .bodies import MAX_FRAME_TIME, MAX_FRAMES, MAX_VALUE, MIN_FRAME_TIME, BodyTrajectories
 
 _ROT = {"Xrotation": "X", "Yrotation": "Y", "Zrotation": "Z"}
 _POS = {"Xposition": 0, "Yposition": 1, "Zposition": 2}
@@ -57,8 +57,9 @@ def _parse_floats(path, line_no, tokens, expected, what):
             val = float(tok)
         except ValueError:
             _fail(path, line_no, f"{what}: value {k + 1} is {tok!r}, expected a number")
-        if not math.isfinite(val):
-            _fail(path, line_no, f"{what}: value {k + 1} is {tok!r}, expected a finite number")
+        if not (math.isfinite(val) and abs(val) <= MAX_VALUE):
+            _fail(path, line_no, f"{what}: value {k + 1} is {tok!r}, expected a finite number of at most "
+                  f"{MAX_VALUE:g} in size")
         out.append(val)
     return out
 
@@ -67,7 +68,7 @@ def parse_bvh(path: str | Path) -> BvhFile:
     """Parse the HIERARCHY and MOTION sections; every malformed case names its line."""
     path = Path(path)
     try:
-        lines = path.read_text().splitlines()
+        lines = path.read_text(encoding="utf-8-sig").splitlines()   # (a byte-order mark is no first line)
     except OSError as e:
         raise InputError(str(path), f"cannot read: {e.strerror}") from None
     except UnicodeDecodeError:
@@ -76,6 +77,7 @@ def parse_bvh(path: str | Path) -> BvhFile:
     stack: list[tuple[int, bool]] = []  # open blocks: (joint index, is an End Site)
     pending: tuple[int, bool] | None = None  # a ROOT/JOINT/End Site waiting for its "{"
     n_channels = 0
+    declared: dict[str, int] = {}   # joint name -> its line
     i = 0
     while i < len(lines) and not lines[i].strip():
         i += 1
@@ -99,6 +101,10 @@ def parse_bvh(path: str | Path) -> BvhFile:
                 _fail(path, line_no, f"{key} without a name")
             parent = stack[-1][0] if stack else -1
             name = f"{joints[parent].name}_End" if key == "End" else " ".join(tokens[1:])
+            if name in declared:
+                _fail(path, line_no, f"joint {name!r} is declared twice (first at line {declared[name]}); "
+                      "joint names must be unique")
+            declared[name] = line_no
             joints.append(BvhJoint(name, parent, np.zeros(3)))
             pending = (len(joints) - 1, key == "End")
         elif key == "{":
@@ -178,15 +184,18 @@ def _parse_motion_header(path, lines, i):
         frames = int(raw)
     except ValueError:
         _fail(path, line_no, f"Frames: {raw!r} is not a whole number")
-    if frames < 1:
-        _fail(path, line_no, f"Frames: {frames}, expected at least 1")
+    if not 2 <= frames <= MAX_FRAMES:
+        _fail(path, line_no, f"Frames: {frames}, expected 2 to {MAX_FRAMES}")
+    if frames > len(lines) - i:   # (before any array of that size is made)
+        _fail(path, line_no, f"Frames: {frames}, but only {len(lines) - i} lines follow (file truncated?)")
     raw, line_no = header("Frame Time:")
     try:
         frame_time = float(raw)
     except ValueError:
         _fail(path, line_no, f"Frame Time: {raw!r} is not a number")
-    if not (math.isfinite(frame_time) and frame_time > 0):
-        _fail(path, line_no, f"Frame Time: {raw}, expected a positive number of seconds")
+    if not (MIN_FRAME_TIME <= frame_time <= MAX_FRAME_TIME):   # (False for NaN)
+        _fail(path, line_no, f"Frame Time: {raw}, expected {MIN_FRAME_TIME:g} to {MAX_FRAME_TIME:g} s "
+              f"(a capture at {1 / MAX_FRAME_TIME:g} to {1 / MIN_FRAME_TIME:g} Hz)")
     return frames, frame_time, i
 
 

@@ -22,7 +22,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..errors import InputError
-from .bodies import BodyTrajectories
+from .bodies import MAX_FRAME_TIME, MAX_VALUE, MIN_FRAME_TIME, BodyTrajectories
 
 HEADER = ["time", "body", "x", "y", "z", "qx", "qy", "qz", "qw"]
 CALIB_PREFIX = "calib:"
@@ -38,7 +38,9 @@ def _pose(values) -> np.ndarray:
 def read_csv6d(path: str | Path) -> BodyTrajectories:
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError:
+        raise InputError(str(path), "not a text file (expected a 6D CSV file)") from None
     except OSError as e:
         raise InputError(str(path), f"cannot read: {e.strerror}") from None
     rows = list(csv.reader(text.splitlines()))
@@ -46,6 +48,7 @@ def read_csv6d(path: str | Path) -> BodyTrajectories:
         raise InputError(f"{path}:1", f"expected the header '{','.join(HEADER)}'")
     samples: dict[float, dict[str, np.ndarray]] = {}
     calib: dict[str, np.ndarray] = {}
+    last_time = -math.inf
     for line_no, row in enumerate(rows[1:], start=2):
         if not row or all(not c.strip() for c in row):
             continue
@@ -59,8 +62,9 @@ def read_csv6d(path: str | Path) -> BodyTrajectories:
                 v = float(cell)
             except ValueError:
                 raise InputError(f"{path}:{line_no}", f"field {name!r} is {cell!r}, expected a number") from None
-            if not math.isfinite(v):
-                raise InputError(f"{path}:{line_no}", f"field {name!r} is {cell!r}, expected a finite number")
+            if not (math.isfinite(v) and abs(v) <= MAX_VALUE):
+                raise InputError(f"{path}:{line_no}", f"field {name!r} is {cell!r}, expected a finite number of "
+                                 f"at most {MAX_VALUE:g} in size")
             numbers.append(v)
         body = row[1].strip()
         quat = np.array(numbers[4:])
@@ -69,6 +73,10 @@ def read_csv6d(path: str | Path) -> BodyTrajectories:
         if body.startswith(CALIB_PREFIX):
             calib[body[len(CALIB_PREFIX):]] = _pose(numbers[1:])
             continue
+        if samples and numbers[0] not in samples and numbers[0] < last_time:
+            raise InputError(f"{path}:{line_no}", f"time {numbers[0]} comes after time {last_time}: rows "
+                             "in time order expected")
+        last_time = max(last_time, numbers[0])
         frame = samples.setdefault(numbers[0], {})
         if body in frame:
             raise InputError(f"{path}:{line_no}", f"body {body!r} appears twice at time {numbers[0]}")
@@ -85,6 +93,8 @@ def read_csv6d(path: str | Path) -> BodyTrajectories:
     dt = np.diff(times)
     if np.any(np.abs(dt - dt.mean()) > 1e-3 * dt.mean() + 1e-9):
         raise InputError(str(path), "time is not uniformly sampled")
+    if not MIN_FRAME_TIME <= dt.mean() <= MAX_FRAME_TIME:
+        raise InputError(str(path), f"samples {dt.mean():g} s apart, expected {MIN_FRAME_TIME:g} to {MAX_FRAME_TIME:g} s")
     poses = np.array([[samples[t][n] for n in names] for t in times])
     calib_poses = None
     if calib:

@@ -12,6 +12,8 @@ from .csv6d import read_csv6d
 
 def load_mocap(path: str | Path, bvh_scale: float | None = None) -> BodyTrajectories:
     path = Path(path)
+    if path.is_dir():
+        raise InputError(str(path), "is a folder; a mocap file (.bvh or .csv) was expected")
     if not path.is_file():
         raise InputError(str(path), "no such mocap file")
     suffix = path.suffix.lower()

@@ -24,6 +24,7 @@ from ..yamlfile import parse_yaml
 
 Axis = Literal["x", "y", "z", "roll", "pitch", "yaw"]
 Positive = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
+Priority = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]   # smaller numbers are solved first
 ControlPeriod = Annotated[float, Field(gt=0.0, le=0.01, allow_inf_nan=False)]   # s: 100 Hz at the slowest
 WindowSpec = Union[tuple[float, float], Literal["auto"]]
 
@@ -111,7 +112,7 @@ class OperationalEdit(_Strict):
     frame: str
     axes: list[Axis] = Field(min_length=1)
     window: WindowSpec
-    priority: float
+    priority: Priority
     offset: Offset
     kp: Positive = 100.0
     ramp: float = Field(0.3, ge=0.0)
@@ -123,7 +124,7 @@ class SlideEdit(_Strict):
     name: str
     foot: str
     window: WindowSpec
-    priority: float
+    priority: Priority
     displacement: tuple[float, float] = (0.0, 0.0)
     kp: Positive = 400.0
 
