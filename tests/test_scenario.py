@@ -162,8 +162,7 @@ def test_the_run_limit_reaches_the_reshaping_from_the_file_and_the_command_line(
     path = write(demo_folder, "runs.yaml", "mocap: demo_dance.bvh\ndynamics:\n  max_runs: 9\n")
     for argv in (["run", str(path)], ["run", "--mocap", str(demo_folder / "demo_dance.bvh"), "--max-runs", "3"],
                  ["run", "--mocap", str(demo_folder / "demo_dance.bvh")]):
-        with pytest.raises(KeyboardInterrupt):
-            main(argv + ["-o", str(tmp_path / "o")])
+        assert main(argv + ["-o", str(tmp_path / "o")]) == 130
     assert seen == [9, 3, MAX_RUNS] and not (tmp_path / "o").exists()
 
 
@@ -293,3 +292,67 @@ def _talos():
     from dynamimic.robot import load_robot
 
     return load_robot("talos")
+
+
+# ----- a run's folder: whole or untouched -----
+
+def test_a_run_replaces_an_earlier_runs_outputs_and_leaves_nothing_beside(demo_folder, tmp_path):
+    out = tmp_path / "out"
+    (out / "baseline").mkdir(parents=True)
+    (out / "baseline" / "motion.npz").write_text("an earlier run with edits")
+    (out / "plots").mkdir()
+    (out / "plots" / "old.png").write_text("")
+    (out / "notes.txt").write_text("the user's own")
+    assert main(["run", "--mocap", str(demo_folder / "demo_dance.bvh"), "-o", str(out), "--duration", "0.3"]) == 0
+    assert not (out / "baseline").exists() and not (out / "plots" / "old.png").exists()
+    assert (out / "metrics.json").is_file() and (out / "notes.txt").read_text() == "the user's own"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]   # no staging folder, no lock left
+
+
+def test_a_second_run_into_a_folder_being_written_is_refused(demo_folder, tmp_path, capsys):
+    import fcntl
+
+    out = tmp_path / "out"
+    with open(tmp_path / ".out.lock", "a") as lock:   # (what a run in progress holds)
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        assert main(["run", "--mocap", str(demo_folder / "demo_dance.bvh"), "-o", str(out)]) == 2
+    assert "another dynamimic run is writing there now" in capsys.readouterr().err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("cut,status,message", [(KeyboardInterrupt, 130, "interrupted"),
+                                                (RuntimeError("boom"), 1, "internal error (RuntimeError: boom)")])
+def test_a_run_cut_short_says_so_in_one_line_and_leaves_the_folder_as_it_was(demo_folder, tmp_path, capsys,
+                                                                            monkeypatch, cut, status, message):
+    import dynamimic.scenario.run as run
+
+    def cut_short(*args, **kwargs):
+        raise cut
+
+    monkeypatch.setattr(run, "measure", cut_short)
+    out = tmp_path / "deeper" / "out"
+    assert main(["run", "--mocap", str(demo_folder / "demo_dance.bvh"), "-o", str(out), "--duration", "0.2"]) == status
+    err = capsys.readouterr().err
+    last = err.splitlines()[-1]   # (after the progress line of the loop)
+    assert message in last and last.startswith("dynamimic: ") and "Traceback" not in err
+    assert not (tmp_path / "deeper").exists()   # (the folders the run made for itself are gone too)
+    if status == 1:
+        log = Path(last.split("report it with ")[1].split(",")[0])
+        assert "RuntimeError: boom" in log.read_text()
+
+
+def test_ctrl_c_in_a_real_run_ends_with_one_line_and_status_130(demo_folder, tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "out"
+    child = subprocess.Popen([sys.executable, "-m", "dynamimic.cli", "run", "--mocap", str(demo_folder / "demo_dance.bvh"),
+                              "-o", str(out)], stderr=subprocess.PIPE, text=True)
+    time.sleep(4.0)   # (into the work: the imports, the retargeting or the loop)
+    child.send_signal(signal.SIGINT)
+    _, err = child.communicate(timeout=60)
+    assert child.returncode == 130, err
+    assert err.splitlines()[-1].startswith("dynamimic: interrupted") and "Traceback" not in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == []

@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
+import tempfile
+import traceback
 from pathlib import Path
 
 from .errors import InputError
-from .io import check_output_folder
+from .io import check_output_folder, run_folder
 
 
 def _retarget(clip: Path, robot_name: str, out: Path, bvh_scale: float | None):
@@ -36,7 +39,9 @@ def _summary(report: dict) -> str:
 
 
 def cmd_retarget(args) -> None:
-    _, report = _retarget(Path(args.clip), args.robot, check_output_folder(Path(args.output)), args.bvh_scale)
+    out = check_output_folder(Path(args.output))
+    with run_folder(out) as staging:
+        _, report = _retarget(Path(args.clip), args.robot, staging, args.bvh_scale)
     print(_summary(report))
     print(f"wrote {Path(args.output) / 'reference.npz'} and {Path(args.output) / 'retarget.json'}")
 
@@ -85,18 +90,19 @@ def _scenario_from_options(args):
 def _run_scenario(loaded, out: Path, duration: float | None) -> None:
     from .scenario.run import execute, measure, write_outputs
 
-    run = execute(loaded, duration, progress=True)   # validates every input before computing
-    cached = " (retargeting from the cache)" if run.retarget_report.get("cached") else ""
-    print(_summary(run.retarget_report) + cached)
-    metrics = measure(run, loaded.spec.dynamics.dt)
-    print(_dynamics_summary(metrics["dynamics"]))
-    for edit in run.edits:
-        windows = ", ".join(f"[{a:.2f}, {b:.2f}]" for a, b in edit["windows"])
-        freq = f" at {', '.join(f'{f:.2f}' for f in edit['frequency_hz'])} Hz" if edit.get("frequency_hz") else ""
-        print(f"edit {edit['name']!r}: {windows} s{freq}")
-    print(_validation_summary(metrics["validation"]))
-    written = write_outputs(run, out)
-    print(f"wrote {', '.join(p.name for p in written if p.parent == out)} and plots/ in {out}")
+    with run_folder(out) as staging:   # (locked, staged: `out` changes only once everything is written)
+        run = execute(loaded, duration, progress=True)   # validates every input before computing
+        cached = " (retargeting from the cache)" if run.retarget_report.get("cached") else ""
+        print(_summary(run.retarget_report) + cached)
+        metrics = measure(run, loaded.spec.dynamics.dt)
+        print(_dynamics_summary(metrics["dynamics"]))
+        for edit in run.edits:
+            windows = ", ".join(f"[{a:.2f}, {b:.2f}]" for a, b in edit["windows"])
+            freq = f" at {', '.join(f'{f:.2f}' for f in edit['frequency_hz'])} Hz" if edit.get("frequency_hz") else ""
+            print(f"edit {edit['name']!r}: {windows} s{freq}")
+        print(_validation_summary(metrics["validation"]))
+        written = write_outputs(run, staging)
+    print(f"wrote {', '.join(p.name for p in written if p.parent == staging)} and plots/ in {out}")
 
 
 def cmd_run(args) -> None:
@@ -241,8 +247,13 @@ def _dynamics_arguments(p) -> None:
                         "(a scenario file's dynamics.max_runs, whose default it keeps)")
 
 
+EXIT_STATUSES = ("exit status: 0 done; 2 bad input (one line names the file, line or field); 3 no motion the "
+                 "robot can perform; 4 no OpenGL context for a video; 130 interrupted; 1 a bug (the line names "
+                 "the log file with its traceback)")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="dynamimic", description=__doc__)
+    parser = argparse.ArgumentParser(prog="dynamimic", description=__doc__, epilog=EXIT_STATUSES)
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("retarget", help="mocap clip -> robot reference trajectory q*(t) (paper §V)")
     p.add_argument("clip", help="a .bvh file or a 6D-body .csv file")
@@ -283,7 +294,23 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The command's exit status: 0 done, 2 bad input, 3 no motion the robot can perform, 4 no OpenGL
+    for a video, 130 interrupted, 1 a bug (its traceback in a log file)."""
     args = build_parser().parse_args(argv)
+    try:
+        return _dispatch(args)
+    except KeyboardInterrupt:
+        print("dynamimic: interrupted; the output folder is left as it was", file=sys.stderr)
+        return 130
+    except Exception as e:   # (a bug: one line here, the traceback in a file)
+        log = Path(tempfile.gettempdir()) / f"dynamimic-error-{os.getpid()}.log"
+        log.write_text(traceback.format_exc())
+        print(f"dynamimic: internal error ({type(e).__name__}: {e}); this is a bug: please report it with "
+              f"{log}, which holds the traceback", file=sys.stderr)
+        return 1
+
+
+def _dispatch(args) -> int:
     from .control.loop import DivergenceError
     from .physics.video import RenderingUnavailable
     from .plan import PlanError

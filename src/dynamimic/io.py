@@ -1,12 +1,17 @@
-"""Output files that never look complete when they are not: write to a temporary name, then rename."""
+"""Output files that never look complete when they are not: write to a temporary name, then rename; a
+run's folder staged and moved in whole (run_folder); reads of the project's files that fail with the
+file's name."""
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
+import shutil
 import tempfile
 import zipfile
 import zlib
+from contextlib import contextmanager, suppress
 from pathlib import Path
 
 import numpy as np
@@ -69,3 +74,57 @@ def read_npz(path: Path, what: str, keys: tuple[str, ...], optional: tuple[str, 
             return {k: z[k] for k in (*keys, *(k for k in optional if k in z.files))}
     except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as e:
         raise InputError(str(path), f"cannot read a {what} (truncated or not one?): {e}") from None
+
+
+RUN_OUTPUTS = ("reference.npz", "retarget.json", "motion.npz", "baseline", "plots", "report.html", "metrics.json")
+
+
+@contextmanager
+def run_folder(out: Path, option: str = "-o"):
+    """A run's outputs staged beside `out` and moved in once all are written: yields the staging
+    folder. A finished `out` is whole: its run outputs (RUN_OUTPUTS) are replaced, none of an earlier
+    run survives, and metrics.json comes last (a folder without it is a run cut short). A second run
+    into the same `out` is refused while this one holds its lock (released when the process ends, even
+    killed). Whatever happens before the move (bad input, a fall, Ctrl-C) leaves `out` as it was and no
+    staging or lock file behind."""
+    from .errors import InputError
+
+    created = [p for p in (out.parent, *out.parent.parents) if not p.exists()]
+    out.parent.mkdir(parents=True, exist_ok=True)
+    lock_path = out.parent / f".{out.name}.lock"
+    lock = open(lock_path, "a")
+    try:
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        lock.close()
+        raise InputError(f"{option} {out}", "another dynamimic run is writing there now (its lock: "
+                         f"{lock_path}); wait for it or choose another folder") from None
+    staging = out.parent / f".{out.name}.partial"
+    committed = False
+    try:
+        shutil.rmtree(staging, ignore_errors=True)
+        staging.mkdir()
+        yield staging
+        _move_in(staging, out)
+        committed = True
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+        lock_path.unlink(missing_ok=True)
+        lock.close()
+        if not committed:
+            for folder in created:   # (the innermost first)
+                with suppress(OSError):
+                    folder.rmdir()
+
+
+def _move_in(staging: Path, out: Path) -> None:
+    out.mkdir(exist_ok=True)
+    (out / "metrics.json").unlink(missing_ok=True)   # (out is incomplete from here to the last rename)
+    for name in RUN_OUTPUTS:
+        old = out / name
+        if old.is_dir():
+            shutil.rmtree(old)
+        elif old.exists():
+            old.unlink()
+    for item in sorted(staging.iterdir(), key=lambda p: p.name == "metrics.json"):
+        os.replace(item, out / item.name)
