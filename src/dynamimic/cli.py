@@ -8,6 +8,7 @@ import os
 import sys
 import tempfile
 import traceback
+from importlib.metadata import version
 from pathlib import Path
 
 from .errors import InputError
@@ -230,14 +231,14 @@ def _bounded_int(low: int, high: int):
 
 
 def _dynamics_arguments(p) -> None:
-    p.add_argument("--robot", default="talos")
+    p.add_argument("--robot", default="talos", help=_robot_help())
     p.add_argument("--dt", type=_number(0.0, 0.01, "s"), default=1e-3, help="control period, s (default 0.001)")
     p.add_argument("--duration", type=POSITIVE, default=None,
                    help="simulate only the first seconds (also with a scenario file)")
     p.add_argument("--posture-kp", type=POSITIVE, default=100.0, help="posture gain λp, 1/s² (λv = 2√λp)")
     p.add_argument("--feedforward", action="store_true", help="add q̈* to the posture PD (eq. 17 has none)")
     p.add_argument("--no-friction", action="store_true", help="leave tangential forces free, as the paper")
-    p.add_argument("--no-torque-limits", action="store_true")
+    p.add_argument("--no-torque-limits", action="store_true", help="no bound on the joint torques")
     p.add_argument("--no-joint-limits", action="store_true", help="no position/velocity limits on q̈")
     p.add_argument("--plan", action="store_true",
                    help="with --mocap: plan the whole motion ahead (Crocoddyl) and have the 1 kHz stack track the plan "
@@ -247,6 +248,12 @@ def _dynamics_arguments(p) -> None:
                         "(a scenario file's dynamics.max_runs, whose default it keeps)")
 
 
+def _robot_help() -> str:
+    from .robot.model import available_robots
+
+    return f"a robot of the package ({', '.join(available_robots())}) or a robot YAML file (default talos)"
+
+
 EXIT_STATUSES = ("exit status: 0 done; 2 bad input (one line names the file, line or field); 3 no motion the "
                  "robot can perform; 4 no OpenGL context for a video; 130 interrupted; 1 a bug (the line names "
                  "the log file with its traceback)")
@@ -254,10 +261,11 @@ EXIT_STATUSES = ("exit status: 0 done; 2 bad input (one line names the file, lin
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="dynamimic", description=__doc__, epilog=EXIT_STATUSES)
+    parser.add_argument("--version", action="version", version=f"dynamimic {version('dynamimic')}")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("retarget", help="mocap clip -> robot reference trajectory q*(t) (paper §V)")
     p.add_argument("clip", help="a .bvh file or a 6D-body .csv file")
-    p.add_argument("--robot", default="talos")
+    p.add_argument("--robot", default="talos", help=_robot_help())
     p.add_argument("-o", "--output", required=True, help="output folder")
     p.add_argument("--bvh-scale", type=POSITIVE, default=None,
                    help="metres per BVH unit (default: guessed; CMU units for cgspeed skeletons)")
