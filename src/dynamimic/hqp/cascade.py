@@ -52,7 +52,7 @@ from .levels import Level, Solution, check_levels, number_of_variables
 
 _BIG = 1e30
 # A damped equality level of this many rows or more has its QP solved as a least-distance problem
-# (eliminated_qp in native/cascade.cpp). Measured on 05_09's hierarchies: its Cholesky of an r×r matrix
+# (eliminated_qp in native/level_qps.h). Measured on 05_09's hierarchies: its Cholesky of an r×r matrix
 # costs ~280 µs whatever the rows, the (z, w) form ~130 µs plus ~11 µs a row (the 32-row posture level
 # 480 µs, the 1- and 2-row COM levels 140 µs).
 LDP_MIN_ROWS = 12
@@ -81,7 +81,7 @@ def solve_screened(levels: list[Level], n: int, max_rounds: int, memory: _cascad
                    warm_start: bool = True) -> Solution:
     """The cascade with inequality rows screened out (WorkingSetSolver, screening.py): `memory` holds per
     level (its name and number of rows) the rows active at the last solve, the ones solved with first,
-    and the rows active at its QPs, which start daqp (native/cascade.cpp, Screening; forgotten first
+    and the rows active at its QPs, which start daqp (native/daqp_qp.h, Screening; forgotten first
     without `warm_start`). Returns the full hierarchy's answer."""
     return _solution(_checked(levels, n, _cascade.screened_solve, levels, n, max_rounds, _interior_point,
                               *_settings(), memory, warm_start))
@@ -135,7 +135,7 @@ def _interior_point(H: np.ndarray, A: np.ndarray, lo: np.ndarray, hi: np.ndarray
 
 
 def _within(Ax: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> bool:
-    """The tolerance native/cascade.cpp checks every QP's answer with (daqp has returned "optimal" with rows
+    """The tolerance native/levels.h (within) checks every QP's answer with (daqp has returned "optimal" with rows
     violated by several units)."""
     tol = 1e-7 * (1.0 + np.abs(Ax))
     return bool(((Ax >= lo - tol) & (Ax <= hi + tol)).all())

@@ -4,7 +4,7 @@ In a control loop most inequality rows (unilaterality, friction, torque and join
 their bounds. `WorkingSetSolver` solves the hierarchy with only the inequality rows that were active at
 the previous solve, then checks every dropped row at the solution and re-solves with the violated ones
 added, until none is violated. Each level's QPs start from the rows active at the same QPs' answers
-of the previous solve (native/cascade.cpp, Screening): taken as the working set, their equality-constrained
+of the previous solve (native/daqp_qp.h, Screening): taken as the working set, their equality-constrained
 minimiser is the QP's optimum wherever the KKT conditions hold there (guessed_answer; Solution.info
 ["qp_guessed"] counts them, most QPs of a control step), else daqp starts from them and finds in a few
 iterations the working set it built in tens. The answer is the full hierarchy's: if x is lexicographically optimal
