@@ -63,7 +63,7 @@ class Margins:
 
     torque: float = 0.8      # × the URDF's effort limits (the stack's 0.9: its headroom to track)
     friction: float = 0.6    # × μ (the stack's 0.7)
-    sole: float = 0.035      # m, each side of the sole (the stack's 0.02)
+    sole: float = 0.05       # m, each side of the sole (the stack's 0.02)
     limit: float = 0.02      # rad, inside the joint position limits
 
 
