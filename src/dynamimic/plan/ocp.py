@@ -56,14 +56,15 @@ class Weights:
 
 @dataclass(frozen=True)
 class Margins:
-    """The margins of the plan: those the 1 kHz stack plans with (control.DynamicsOptions), the sole's a
-    little wider. Its cone is a barrier, which the answer may graze: a plan whose centre of pressure sits
-    on the stack's edge (the human's weight forward: 05_02's first 3 s on the toes) asks the stack for
-    a ZMP it cannot give, and its COM task then swings the torso and arms to its torque limits."""
+    """The margins of the plan, tighter than those the 1 kHz stack plans with (control.DynamicsOptions).
+    Its cone is a barrier, which the answer may graze: a plan whose centre of pressure sits on the
+    stack's edge (the human's weight forward: 05_02's first 3 s on the toes) asks the stack for a ZMP it
+    cannot give; and one near the sole's edge leaves the ankles of an open-loop replay (the MuJoCo check)
+    no authority to hold the robot up. docs/decisions.md gives the measurements."""
 
     torque: float = 0.8      # × the URDF's effort limits (the stack's 0.9: its headroom to track)
     friction: float = 0.6    # × μ (the stack's 0.7)
-    sole: float = 0.05       # m, each side of the sole (the stack's 0.02)
+    sole: float = 0.05       # m, each side of the sole (the stack's 0.02): the middle half of its length
     limit: float = 0.02      # rad, inside the joint position limits
 
 
