@@ -350,7 +350,11 @@ def test_ctrl_c_in_a_real_run_ends_with_one_line_and_status_130(demo_folder, tmp
     out = tmp_path / "out"
     child = subprocess.Popen([sys.executable, "-m", "dynamimic.cli", "run", "--mocap", str(demo_folder / "demo_dance.bvh"),
                               "-o", str(out)], stderr=subprocess.PIPE, text=True)
-    time.sleep(4.0)   # (into the work: the imports, the retargeting or the loop)
+    staging = tmp_path / ".out.partial"   # (made as the run starts: its retargeting and loop follow)
+    deadline = time.monotonic() + 60.0
+    while not staging.exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.5)   # (into the retargeting or the loop: a few seconds of work are left)
     child.send_signal(signal.SIGINT)
     _, err = child.communicate(timeout=60)
     assert child.returncode == 130, err
