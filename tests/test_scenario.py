@@ -349,7 +349,9 @@ def test_ctrl_c_in_a_real_run_ends_with_one_line_and_status_130(demo_folder, tmp
 
     out = tmp_path / "out"
     child = subprocess.Popen([sys.executable, "-m", "dynamimic.cli", "run", "--mocap", str(demo_folder / "demo_dance.bvh"),
-                              "-o", str(out)], stderr=subprocess.PIPE, text=True)
+                              "-o", str(out)], stderr=subprocess.PIPE, text=True,
+                             # (as from a terminal: a shell's background job, CI's maybe, ignores SIGINT)
+                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     staging = tmp_path / ".out.partial"   # (made as the run starts: its retargeting and loop follow)
     deadline = time.monotonic() + 60.0
     while not staging.exists() and time.monotonic() < deadline:
