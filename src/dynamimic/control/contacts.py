@@ -92,11 +92,7 @@ def flat_on_floor(robot, q: np.ndarray, frame_ids: list[int]) -> np.ndarray:
     q = q.copy()
     q[2] -= np.mean([data.oMf[f].translation[2] for f in frame_ids])
     pin.framesForwardKinematics(model, data, q)
-    heights = {f: 0.0 for f in frame_ids}
-    for c in robot.contacts:   # the soles in the air with a corner under the floor
-        M = data.oMf[c.frame_id]
-        if c.frame_id not in heights and min(M.act(vertex)[2] for vertex in c.vertices) < -MAX_CORNER_DEPTH:
-            heights[c.frame_id] = max(CLEAR_HEIGHT, M.translation[2])
+    heights = _flat_heights(robot, data, frame_ids)
     for _ in range(30):
         pin.computeJointJacobians(model, data, q)
         pin.updateFramePlacements(model, data)
@@ -112,22 +108,14 @@ def flat_on_floor(robot, q: np.ndarray, frame_ids: list[int]) -> np.ndarray:
         q = pin.integrate(model, q, J.T @ np.linalg.solve(J @ J.T + 1e-10 * np.eye(len(e)), e))
         q[7:] = np.clip(q[7:], robot.q_lower[7:], robot.q_upper[7:])
     return q
-    model, data = robot.model, robot.model.createData()
-    pin.framesForwardKinematics(model, data, q)
-    q = q.copy()
-    q[2] -= np.mean([data.oMf[f].translation[2] for f in frame_ids])
-    for _ in range(30):
-        pin.computeJointJacobians(model, data, q)
-        pin.updateFramePlacements(model, data)
-        rows, errors = [], []
-        for f in frame_ids:
-            M = data.oMf[f]
-            flat = pin.rpy.rpyToMatrix(0.0, 0.0, pin.rpy.matrixToRpy(M.rotation)[2])
-            rows.append(pin.getFrameJacobian(model, data, f, LWA)[2:6])   # z and the rotation
-            errors.append(np.r_[-M.translation[2], pin.log3(flat @ M.rotation.T)])
-        J, e = np.vstack(rows), np.concatenate(errors)
-        if np.abs(e).max() < 1e-10:
-            break
-        q = pin.integrate(model, q, J.T @ np.linalg.solve(J @ J.T + 1e-10 * np.eye(len(e)), e))
-        q[7:] = np.clip(q[7:], robot.q_lower[7:], robot.q_upper[7:])
-    return q
+
+
+def _flat_heights(robot, data, frame_ids: list[int]) -> dict[int, float]:
+    """The soles flat_on_floor puts flat, each with its height: the given ones on the floor, those in
+    the air with a corner MAX_CORNER_DEPTH under it at their height, at least CLEAR_HEIGHT."""
+    heights = {f: 0.0 for f in frame_ids}
+    for c in robot.contacts:
+        M = data.oMf[c.frame_id]
+        if c.frame_id not in heights and min(M.act(vertex)[2] for vertex in c.vertices) < -MAX_CORNER_DEPTH:
+            heights[c.frame_id] = max(CLEAR_HEIGHT, M.translation[2])
+    return heights
