@@ -204,7 +204,10 @@ def _guess(models: KnotModels, x_known: np.ndarray, known: int, knots) -> list[n
     return out
 
 
-BARRIERS = ("cone", "limits", "above-floor")   # the cost terms that are constraints (ocp.KnotModels)
+# The cost terms that are constraints (ocp.KnotModels' names), and what they hold
+BARRIER_NAMES = {"cone": "soles' friction and centre-of-pressure cones", "limits": "joint limits",
+                 "above-floor": "swinging soles' clearance of the floor"}
+BARRIERS = tuple(BARRIER_NAMES)
 
 
 def term_costs(problem, knots: range | None = None) -> dict[str, float]:
@@ -248,10 +251,6 @@ def _check_window(solver, problem, first: int, last: int) -> None:
                     f"{gaps.max():.2g}, its {BARRIER_NAMES[broken]} broken from here: barrier cost "
                     f"{terms.get(broken, 0.0):.3g}): the reference asks for more than the robot's dynamics, contacts "
                     "and limits allow")
-
-
-BARRIER_NAMES = {"cone": "soles' friction and centre-of-pressure cones", "limits": "joint limits",
-                 "above-floor": "swinging soles' clearance of the floor"}
 
 
 def _check_root(robot: RobotModel, plan: Plan) -> None:
