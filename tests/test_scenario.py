@@ -264,8 +264,24 @@ def test_demo_report_is_self_contained(demo_run):
     assert page.count("data:image/png;base64,") >= 7
     assert "http://" not in page and "https://" not in page
     assert not re.search(r"src=['\"](?!data:)", page)
-    for name in ("timeline", "scalogram", "edit_0", "zmp", "validation"):
+    for name in ("timeline", "scalogram", "edit_0", "zmp", "validation", "fidelity"):
         assert (out / "plots" / f"{name}.png").stat().st_size > 10_000
+    assert not (out / "plots" / "footsteps.png").exists()   # (a run that plans has them)
+
+
+def test_a_planned_run_reports_its_plan_and_footsteps(demo_folder, tmp_path):
+    out = tmp_path / "planned"
+    assert main(["run", "--mocap", str(demo_folder / "demo_dance.bvh"), "--plan", "--duration", "1.2",
+                 "-o", str(out)]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    plan = metrics["plan"]
+    assert plan["solver"] == "crocoddyl BoxFDDP" and plan["knots"] == 121
+    assert {"body", "orientation", "posture", "cone", "limits", "torque"} <= set(plan["costs"])
+    assert plan["violations"]["shooting_defect"]["max"] < 1e-6
+    assert metrics["fidelity"]["world"]["mean_m"] < 0.05
+    for name in ("fidelity", "footsteps"):
+        assert (out / "plots" / f"{name}.png").stat().st_size > 10_000
+    assert "Footsteps: the plan" in (out / "report.html").read_text()
 
 
 def test_editing_and_running_again_reuses_the_retargeting(demo_run, tmp_path, capsys):

@@ -32,6 +32,11 @@ def _figures(run, folder: Path) -> list[tuple[str, Path]]:
     if run.replays:
         figures.append(("MuJoCo check: reshaped motion and kinematic reference (Fig. 3b)",
                         plots.validation_figure(run, folder / "validation.png")))
+    figures.append(("Fidelity: the motion's mapped bodies against the demonstration",
+                    plots.fidelity_figure(run, folder / "fidelity.png")))
+    if run.plan is not None:
+        figures.append(("Footsteps: the plan's against the human's",
+                        plots.footsteps_figure(run, folder / "footsteps.png")))
     return figures
 
 

@@ -11,6 +11,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ..analysis.effects import frame_series  # noqa: E402
+from ..analysis.fidelity import body_errors  # noqa: E402
 from ..analysis.metrics import vertex_positions  # noqa: E402
 from ..analysis.wavelet import scalogram  # noqa: E402
 from ..control.edits import AXES  # noqa: E402
@@ -155,4 +156,50 @@ def validation_figure(run, path: Path) -> Path:
     bottom.set_ylabel("joint tracking rms (rad)")
     bottom.set_xlabel("time (s)")
     bottom.legend(loc="upper right", fontsize=8)
+    return _save(fig, path)
+
+
+def fidelity_figure(run, path: Path) -> Path:
+    """The mapped bodies' distance to the kinematic reference's over time (mean and largest over the
+    bodies), in the world frame and relative to the root; the spans the reshaping held back shaded."""
+    t, world, relative = body_errors(run.robot, run.motion, run.reference.reference)
+    fig, axes = plt.subplots(2, 1, figsize=(9, 5), sharex=True)
+    for ax, errors, frame in ((axes[0], world, "world frame"), (axes[1], relative, "relative to the root")):
+        ax.plot(t, errors.mean(axis=1) * 100, color=EDITED, label="mean over the mapped bodies")
+        ax.plot(t, errors.max(axis=1) * 100, color=EDITED, alpha=0.4, lw=0.8, label="the farthest body")
+        for hold in run.reshaped.holds:
+            ax.axvspan(hold.start, hold.end, color=BASELINE, alpha=0.12, lw=0)
+        ax.set_ylabel(f"cm, {frame}")
+        ax.grid(alpha=0.3)
+    axes[0].set_title("the motion's bodies against the demonstration's" +
+                      (" (shaded: held back)" if run.reshaped.holds else ""))
+    axes[0].legend(loc="upper left", fontsize=8)
+    axes[1].set_xlabel("t (s)")
+    return _save(fig, path)
+
+
+def footsteps_figure(run, path: Path) -> Path:
+    """Top view of a planned run: each stance's foothold as the robot's plan puts it (solid) and where
+    the human's foot stood at its middle (dashed), numbered in time order, with the root's path."""
+    plan, robot = run.plan, run.robot
+    fig, ax = plt.subplots(figsize=(7, 6))
+    colours = ("#1f5fa8", "#c0392b", "#16a085", "#8e44ad")
+    for j, contact in enumerate(robot.contacts):
+        outline = np.vstack([contact.vertices, contact.vertices[:1]])
+        for n, stance in enumerate(plan.contacts.stances[j]):
+            human = plan.contacts.human_soles[(stance.first + stance.last) // 2][j]
+            for placement, style in ((stance.foothold, "-"), (human, "--")):
+                xy = (outline @ placement.rotation.T + placement.translation)[:, :2]
+                ax.plot(xy[:, 0], xy[:, 1], style, color=colours[j % len(colours)], lw=1.2)
+            ax.annotate(str(n + 1), stance.foothold.translation[:2], color=colours[j % len(colours)], fontsize=8)
+        ax.plot([], [], "-", color=colours[j % len(colours)], label=f"{contact.frame}: planned")
+        ax.plot([], [], "--", color=colours[j % len(colours)], label=f"{contact.frame}: the human's")
+    ax.plot(run.motion.q[:, 0], run.motion.q[:, 1], color=REFERENCE, lw=0.8, label="the robot's root")
+    ax.plot(run.reference.reference.q[:, 0], run.reference.reference.q[:, 1], ":", color=REFERENCE, lw=0.8,
+            label="the reference's root")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
     return _save(fig, path)
