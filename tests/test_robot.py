@@ -35,16 +35,20 @@ def bad_yaml(tmp_path, transform):
 
 
 @pytest.mark.parametrize("transform, expected", [
-    (lambda t: t + "\nextra_key: 1\n", "extra_key"),
-    (lambda t: t.replace("frame: left_sole_link", "frame: left_foot_nope"), "'left_foot_nope' is not a frame"),
-    (lambda t: t.replace("torso: [torso_1_joint", "torso: [torso_9_joint"), "joint_groups.torso"),
-    (lambda t: t.replace("parent: LeftForeArm", "parent: LeftElbow"), "'LeftElbow' is not a mapped body"),
+    (lambda t: t + "\nextra_key: 1\n", ":70: extra_key: unknown key"),
+    (lambda t: t.replace("frame: left_sole_link\n", "frame: left_foot_nope\n"),
+     ":36: contacts.soles[0].frame: 'left_foot_nope' is not a frame"),
+    (lambda t: t.replace("    - frame: left_sole_link\n", "    - frmae: left_sole_link\n"),
+     ":36: contacts.soles[0].frmae: unknown key"),
+    (lambda t: t.replace("torso: [torso_1_joint", "torso: [torso_9_joint"), ":44: joint_groups.torso[0]: 'torso_9_joint'"),
+    (lambda t: t.replace("parent: LeftForeArm", "parent: LeftElbow"), "mocap_map[11].parent: 'LeftElbow' is not a mapped"),
+    (lambda t: t.replace("{body: Head,", "{bdy: Head,"), "mocap_map[2].bdy: unknown key"),
 ])
-def test_bad_robot_yaml_names_the_key(tmp_path, transform, expected):
+def test_bad_robot_yaml_names_the_line_and_key(tmp_path, transform, expected):
     path = bad_yaml(tmp_path, transform)
     with pytest.raises(InputError) as err:
         load_robot(str(path))
-    assert str(path) in str(err.value) and expected in str(err.value)
+    assert f"{path}" in str(err.value) and expected in str(err.value), str(err.value)
 
 
 def test_unknown_robot_lists_available():

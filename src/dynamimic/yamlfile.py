@@ -48,3 +48,32 @@ def _refuse_duplicates(node, where: str) -> None:
     elif isinstance(node, yaml.SequenceNode):
         for item in node.value:
             _refuse_duplicates(item, where)
+
+
+def key_lines(node, loc=()) -> dict[tuple, int]:
+    """The 1-based line of every key and list item in the composed YAML tree."""
+    out = {loc: node.start_mark.line + 1}
+    if isinstance(node, yaml.MappingNode):
+        for key, value in node.value:
+            out[loc + (key.value,)] = key.start_mark.line + 1
+            out.update({k: v for k, v in key_lines(value, loc + (key.value,)).items() if k != loc + (key.value,)})
+    elif isinstance(node, yaml.SequenceNode):
+        for i, item in enumerate(node.value):
+            out.update(key_lines(item, loc + (i,)))
+    return out
+
+
+def line_of(lines: dict[tuple, int], loc: tuple) -> int:
+    """The line of the deepest part of `loc` present in the file (a missing key: its parent's line)."""
+    for n in range(len(loc), -1, -1):
+        if loc[:n] in lines:
+            return lines[loc[:n]]
+    return 1
+
+
+def dotted(loc: tuple) -> str:
+    """A key path as the errors name it: edits[2].priority."""
+    out = ""
+    for part in loc:
+        out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else str(part))
+    return out

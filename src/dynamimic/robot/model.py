@@ -15,7 +15,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import InputError
-from ..yamlfile import parse_yaml
+from ..yamlfile import dotted, key_lines, line_of, parse_yaml
 
 ROBOTS_DIR = Path(__file__).parent / "robots"
 ERD_PREFIX = "example-robot-data/"
@@ -132,13 +132,48 @@ def _resolve(path_text: str, yaml_path: Path) -> Path:
     return p if p.is_absolute() else yaml_path.parent / p
 
 
-def _require(spec: dict, key: str, where: str, kind=None):
-    if key not in spec:
-        raise InputError(where, f"missing key {key!r}")
-    value = spec[key]
-    if kind is not None and not isinstance(value, kind):
-        raise InputError(f"{where}.{key}", f"expected a {kind.__name__}, got {type(value).__name__}")
-    return value
+KNOWN_KEYS = {
+    (): {"name", "urdf", "srdf", "reference_posture", "calibration_posture", "contacts", "joint_groups", "mocap_map"},
+    ("contacts",): {"friction", "soles"},
+    ("contacts", "soles", 0): {"frame", "vertices"},
+    ("mocap_map", 0): {"body", "frame", "position", "orientation", "parent", "contact"},
+}
+
+
+class _RobotFile:
+    """A robot YAML's values and where each key is: errors name `file:line: key`."""
+
+    def __init__(self, path: Path, text: str):
+        self.path = path
+        self.spec, node = parse_yaml(text, str(path))
+        self.lines = key_lines(node)
+        if not isinstance(self.spec, dict):
+            raise InputError(f"{path}:1", "expected a mapping of keys at the top level")
+        self._refuse_unknown(self.spec, ())
+
+    def error(self, loc: tuple, problem: str) -> InputError:
+        return InputError(f"{self.path}:{line_of(self.lines, loc)}: {dotted(loc) or '(top level)'}", problem)
+
+    def require(self, mapping: dict, loc: tuple, key: str, kind=None):
+        if not isinstance(mapping, dict) or key not in mapping:
+            raise self.error(loc, f"missing key {key!r}")
+        value = mapping[key]
+        if kind is not None and not isinstance(value, kind):
+            raise self.error(loc + (key,), f"expected a {kind.__name__}, got {type(value).__name__}")
+        return value
+
+    def _refuse_unknown(self, value, loc: tuple) -> None:
+        """Every mapping at a KNOWN_KEYS place (list items as item 0) holds only its keys."""
+        shape = tuple(0 if isinstance(part, int) else part for part in loc)
+        if isinstance(value, dict):
+            known = KNOWN_KEYS.get(shape)
+            for key, item in value.items():
+                if known is not None and key not in known:
+                    raise self.error(loc + (key,), f"unknown key; expected one of {', '.join(sorted(known))}")
+                self._refuse_unknown(item, loc + (key,))
+        elif isinstance(value, list):
+            for i, item in enumerate(value):
+                self._refuse_unknown(item, loc + (i,))
 
 
 @lru_cache(maxsize=8)
@@ -154,66 +189,63 @@ def load_robot(name_or_path: str) -> RobotModel:
         text = path.read_text()
     except OSError as e:
         raise InputError(where, f"cannot read robot YAML: {e.strerror}") from None
-    spec, _ = parse_yaml(text, where)
-    if not isinstance(spec, dict):
-        raise InputError(where, "expected a mapping at the top level")
-    known = {"name", "urdf", "srdf", "reference_posture", "calibration_posture", "contacts", "joint_groups", "mocap_map"}
-    for key in spec:
-        if key not in known:
-            raise InputError(f"{where}: {key}", f"unknown key; expected one of {', '.join(sorted(known))}")
-    urdf = _resolve(_require(spec, "urdf", where, str), path)
-    srdf = _resolve(_require(spec, "srdf", where, str), path)
+    f = _RobotFile(path, text)
+    spec = f.spec
+    urdf = _resolve(f.require(spec, (), "urdf", str), path)
+    srdf = _resolve(f.require(spec, (), "srdf", str), path)
     for label, p in (("urdf", urdf), ("srdf", srdf)):
         if not p.is_file():
-            raise InputError(f"{where}: {label}", f"file not found: {p}")
+            raise f.error((label,), f"file not found: {p}")
     model = pin.buildModelFromUrdf(str(urdf), pin.JointModelFreeFlyer())
     for j in range(2, model.njoints):
         if model.nqs[j] != 1 or model.nvs[j] != 1:
-            raise InputError(f"{where}: urdf", f"joint {model.names[j]} has {model.nqs[j]} coordinates; "
-                             "only 1-dof joints below the free flyer are supported")
+            raise f.error(("urdf",), f"joint {model.names[j]} has {model.nqs[j]} coordinates; "
+                          "only 1-dof joints below the free flyer are supported")
     pin.loadReferenceConfigurations(model, str(srdf), False)
-    posture = _require(spec, "reference_posture", where, str)
+    posture = f.require(spec, (), "reference_posture", str)
     if posture not in model.referenceConfigurations:
-        raise InputError(f"{where}: reference_posture", f"{posture!r} is not a group_state of {srdf.name}")
+        raise f.error(("reference_posture",), f"{posture!r} is not a group_state of {srdf.name}")
     q_ref = np.array(model.referenceConfigurations[posture])
 
-    def joint_list(joints, at):
-        for j in joints:
+    def joint_list(joints, loc):
+        for i, j in enumerate(joints):
             if not isinstance(j, str) or not model.existJointName(j) or j == "root_joint":
-                raise InputError(at, f"{j!r} is not a joint of {urdf.name}")
+                raise f.error(loc + (i,) if len(joints) > 1 else loc, f"{j!r} is not a joint of {urdf.name}")
         return list(joints)
 
     q_cal = q_ref.copy()
     for joint, value in (spec.get("calibration_posture") or {}).items():
-        joint_list([joint], f"{where}: calibration_posture")
+        joint_list([joint], ("calibration_posture", joint))
         q_cal[model.idx_qs[model.getJointId(joint)]] = float(value)
-    groups = {g: joint_list(js, f"{where}: joint_groups.{g}") for g, js in _require(spec, "joint_groups", where, dict).items()}
+    groups = {g: joint_list(js, ("joint_groups", g)) for g, js in f.require(spec, (), "joint_groups", dict).items()}
 
-    def frame_id(frame, at):
+    def frame_id(frame, loc):
         if not isinstance(frame, str) or not model.existFrame(frame):
-            raise InputError(at, f"{frame!r} is not a frame of {urdf.name}")
+            raise f.error(loc, f"{frame!r} is not a frame of {urdf.name}")
         return model.getFrameId(frame)
 
-    contacts_spec = _require(spec, "contacts", where, dict)
+    contacts_spec = f.require(spec, (), "contacts", dict)
     contacts = []
-    for k, sole in enumerate(_require(contacts_spec, "soles", f"{where}: contacts", list)):
-        at = f"{where}: contacts.soles[{k}]"
-        verts = np.array(_require(sole, "vertices", at), dtype=float)
+    for k, sole in enumerate(f.require(contacts_spec, ("contacts",), "soles", list)):
+        loc = ("contacts", "soles", k)
+        verts = np.array(f.require(sole, loc, "vertices"), dtype=float)
         if verts.ndim != 2 or verts.shape[1] != 3 or verts.shape[0] < 3:
-            raise InputError(f"{at}.vertices", "expected at least 3 vertices of 3 coordinates")
-        contacts.append(ContactSurface(sole["frame"], frame_id(sole.get("frame"), f"{at}.frame"), verts))
+            raise f.error(loc + ("vertices",), "expected at least 3 vertices of 3 coordinates")
+        frame = f.require(sole, loc, "frame", str)
+        contacts.append(ContactSurface(frame, frame_id(frame, loc + ("frame",)), verts))
     friction = float(contacts_spec.get("friction", 0.6))
     links = []
-    for k, item in enumerate(_require(spec, "mocap_map", where, list)):
-        at = f"{where}: mocap_map[{k}]"
-        body = _require(item, "body", at, str)
-        links.append(MocapLink(body, item.get("frame"), frame_id(item.get("frame"), f"{at}.frame"),
+    for k, item in enumerate(f.require(spec, (), "mocap_map", list)):
+        loc = ("mocap_map", k)
+        body = f.require(item, loc, "body", str)
+        frame = f.require(item, loc, "frame", str)
+        links.append(MocapLink(body, frame, frame_id(frame, loc + ("frame",)),
                                float(item.get("position", 0.0)), float(item.get("orientation", 0.0)),
                                item.get("parent"), item.get("contact")))
     bodies = {link.body for link in links}
     for k, link in enumerate(links):
         if link.parent is not None and link.parent not in bodies:
-            raise InputError(f"{where}: mocap_map[{k}].parent", f"{link.parent!r} is not a mapped body")
+            raise f.error(("mocap_map", k, "parent"), f"{link.parent!r} is not a mapped body")
         if link.contact is not None and link.contact not in {c.frame for c in contacts}:
-            raise InputError(f"{where}: mocap_map[{k}].contact", f"{link.contact!r} is not a sole frame")
+            raise f.error(("mocap_map", k, "contact"), f"{link.contact!r} is not a sole frame")
     return RobotModel(spec.get("name", path.stem), model, q_ref, q_cal, contacts, friction, groups, links, where, urdf)

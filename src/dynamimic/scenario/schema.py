@@ -14,13 +14,12 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated, Literal, Union
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, PositiveInt, ValidationError, model_validator
 
 from ..control.edits import AXES
 from ..control.reshape import MAX_RUNS
 from ..errors import InputError
-from ..yamlfile import parse_yaml
+from ..yamlfile import dotted, key_lines, line_of, parse_yaml
 
 Axis = Literal["x", "y", "z", "roll", "pitch", "yaw"]
 Positive = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
@@ -157,7 +156,7 @@ class LoadedScenario:
         return p if p.is_absolute() else self.path.parent / p
 
     def error(self, loc: tuple, problem: str) -> InputError:
-        return InputError(f"{self.path}:{_line(self._lines, loc)}: {_dotted(loc)}", problem)
+        return InputError(f"{self.path}:{line_of(self._lines, loc)}: {dotted(loc)}", problem)
 
 
 def read_scenario(path: Path) -> LoadedScenario:
@@ -170,13 +169,13 @@ def read_scenario(path: Path) -> LoadedScenario:
     data, node = parse_yaml(text, str(path))
     if not isinstance(data, dict):
         raise InputError(f"{path}:1", "expected a mapping of keys (mocap, robot, dynamics, stack, edits)")
-    lines = _key_lines(node)
+    lines = key_lines(node)
     try:
         spec = Scenario.model_validate(data)
     except ValidationError as e:
         first = e.errors()[0]
         loc = tuple(p for p in first["loc"] if not _is_union_label(p))
-        raise InputError(f"{path}:{_line(lines, loc)}: {_dotted(loc) or '(top level)'}", _describe(first)) from None
+        raise InputError(f"{path}:{line_of(lines, loc)}: {dotted(loc) or '(top level)'}", _describe(first)) from None
     return LoadedScenario(spec, path, lines)
 
 
@@ -198,34 +197,6 @@ def _describe(error: dict) -> str:
     if kind == "union_tag_invalid":
         return f"{msg}"
     return f"{msg} (got {error.get('input')!r})"
-
-
-def _key_lines(node, loc=()) -> dict[tuple, int]:
-    """The 1-based line of every key and list item in the composed YAML tree."""
-    out = {loc: node.start_mark.line + 1}
-    if isinstance(node, yaml.MappingNode):
-        for key, value in node.value:
-            out[loc + (key.value,)] = key.start_mark.line + 1
-            out.update({k: v for k, v in _key_lines(value, loc + (key.value,)).items() if k != loc + (key.value,)})
-    elif isinstance(node, yaml.SequenceNode):
-        for i, item in enumerate(node.value):
-            out.update(_key_lines(item, loc + (i,)))
-    return out
-
-
-def _line(lines: dict[tuple, int], loc: tuple) -> int:
-    """The line of the deepest part of `loc` present in the file (a missing key: its parent's line)."""
-    for n in range(len(loc), -1, -1):
-        if loc[:n] in lines:
-            return lines[loc[:n]]
-    return 1
-
-
-def _dotted(loc: tuple) -> str:
-    out = ""
-    for part in loc:
-        out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else str(part))
-    return out
 
 
 # ----- pass 2: the meaning, against the robot and the clip -----
