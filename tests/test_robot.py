@@ -54,3 +54,11 @@ def test_bad_robot_yaml_names_the_line_and_key(tmp_path, transform, expected):
 def test_unknown_robot_lists_available():
     with pytest.raises(InputError, match="available: .*talos"):
         load_robot("hrp2")
+
+
+def test_a_bad_robot_file_given_to_a_run_is_named_itself(tmp_path, capsys, demo_bvh):
+    from dynamimic.cli import main
+
+    path = bad_yaml(tmp_path, lambda t: t.replace("{body: Head,", "{bdy: Head,"))
+    assert main(["run", "--mocap", str(demo_bvh), "--robot", str(path), "-o", str(tmp_path / "out")]) == 2
+    assert f"{path}:" in capsys.readouterr().err and not (tmp_path / "out").exists()

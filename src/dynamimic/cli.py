@@ -196,19 +196,16 @@ def cmd_analyze(args) -> None:
     print(f"wrote {folder / 'analysis.json'} and {', '.join(str(p) for p in written)}")
 
 
-def _number(low: float, high: float, unit: str = "", low_open: bool = True):
-    """An argparse type: a finite number in (low, high] (or [low, high] with `low_open` False)."""
+def _number(low: float, high: float, unit: str = ""):
+    """An argparse type: a finite number in (low, high]."""
     def parse(text: str) -> float:
         try:
             value = float(text)
         except ValueError:
             value = math.nan
-        inside = (value > low if low_open else value >= low) and value <= high   # (False for NaN)
-        if not inside:
-            bounds = f"{'(' if low_open else '['}{low:g}, {high:g}]" if math.isfinite(high) else \
-                f"{'above' if low_open else 'at least'} {low:g}"
-            raise argparse.ArgumentTypeError(f"expected a number {'in ' if math.isfinite(high) else ''}{bounds}"
-                                             f"{' ' + unit if unit else ''}, got {text!r}")
+        if not low < value <= high:   # (False for NaN)
+            raise argparse.ArgumentTypeError(f"expected a number in ({low:g}, {high:g}]{' ' + unit if unit else ''}, "
+                                             f"got {text!r}")
         return value
     return parse
 

@@ -53,12 +53,18 @@ def check_output_folder(path: Path, option: str = "-o") -> Path:
         existing = existing.parent
     if not existing.is_dir():
         raise InputError(f"{option} {path}", f"{existing} is a file, so no folder can be made under it")
-    try:   # (a probe file, gone once closed: permissions alone miss read-only mounts and /proc)
-        with tempfile.TemporaryFile(dir=existing):
-            pass
+    try:
+        probe_writable(existing)
     except OSError as e:
         raise InputError(f"{option} {path}", f"cannot write in {existing}: {e.strerror}") from None
     return path
+
+
+def probe_writable(folder: Path) -> None:
+    """An OSError unless this user can create a file in `folder`: a probe file, gone once closed
+    (permissions alone miss read-only mounts and /proc)."""
+    with tempfile.TemporaryFile(dir=folder):
+        pass
 
 
 def read_npz(path: Path, what: str, keys: tuple[str, ...], optional: tuple[str, ...] = ()) -> dict[str, np.ndarray]:

@@ -13,14 +13,13 @@ from collections.abc import Iterable, Iterator
 from tqdm import tqdm
 
 
-def progress(items: Iterable, desc: str, unit: str, shown: bool | None = None, total: int | None = None,
-             leave: bool = True) -> Iterable:
+def progress(items: Iterable, desc: str, unit: str, shown: bool | None = None, leave: bool = True) -> Iterable:
     """`items`, with a tqdm bar on a terminal, or one summary line on stderr elsewhere; nothing at all
     where `shown` is False (None: shown on a terminal only, as tqdm does)."""
     if shown is False or (shown is None and not sys.stderr.isatty()):
         return items
     if sys.stderr.isatty():
-        return tqdm(items, desc=desc, unit=unit, total=total, leave=leave)
+        return tqdm(items, desc=desc, unit=unit, leave=leave)
     return _summarised(items, desc, unit)
 
 

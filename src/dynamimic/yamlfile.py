@@ -16,7 +16,8 @@ MAX_BYTES = 1 << 20
 
 
 def parse_yaml(text: str, where: str):
-    """(data, node): the document's Python value and its composed node tree (for key lines)."""
+    """(data, node): the document's Python value and its composed node tree (for key lines); (None,
+    None) for an empty document."""
     if len(text.encode()) > MAX_BYTES:
         raise InputError(where, f"{len(text.encode())} bytes; a YAML file of at most {MAX_BYTES} was expected")
     try:
@@ -25,9 +26,15 @@ def parse_yaml(text: str, where: str):
             if anchored:
                 raise InputError(f"{where}:{event.start_mark.line + 1}", "YAML anchors and aliases (&, *) are not "
                                  "accepted: write each value out")
-        node = yaml.compose(text, Loader=yaml.SafeLoader)
-        _refuse_duplicates(node, where)
-        data = yaml.safe_load(text)
+        loader = yaml.SafeLoader(text)
+        try:
+            node = loader.get_single_node()
+            if node is None:   # (an empty document)
+                return None, None
+            _refuse_duplicates(node, where)
+            data = loader.construct_document(node)
+        finally:
+            loader.dispose()
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         line = f":{mark.line + 1}" if mark else ""

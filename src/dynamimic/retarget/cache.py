@@ -14,11 +14,10 @@ import hashlib
 import json
 import os
 import sys
-import tempfile
 from pathlib import Path
 
 from ..errors import InputError
-from ..io import write_json, write_text
+from ..io import probe_writable, write_json, write_text
 from ..mocap.bodies import BodyTrajectories
 from ..robot.model import RobotModel
 from .solver import ReferenceMotion, retarget
@@ -90,8 +89,7 @@ def usable_cache_root() -> Path:
         "XDG_CACHE_HOME" if os.environ.get("XDG_CACHE_HOME") else "HOME"
     try:
         (root / "retarget").mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryFile(dir=root / "retarget"):
-            pass
+        probe_writable(root / "retarget")
     except OSError as e:
         raise InputError(f"{variable} (the retargeting cache {root})", f"not a folder this user can write in: "
                          f"{e.strerror}; point {variable} elsewhere") from None

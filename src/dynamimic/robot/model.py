@@ -146,9 +146,9 @@ class _RobotFile:
     def __init__(self, path: Path, text: str):
         self.path = path
         self.spec, node = parse_yaml(text, str(path))
-        self.lines = key_lines(node)
         if not isinstance(self.spec, dict):
             raise InputError(f"{path}:1", "expected a mapping of keys at the top level")
+        self.lines = key_lines(node)
         self._refuse_unknown(self.spec, ())
 
     def error(self, loc: tuple, problem: str) -> InputError:

@@ -79,6 +79,8 @@ def prepare(loaded: LoadedScenario):
     try:
         robot = load_robot(spec.robot)
     except InputError as e:
+        if e.where != "--robot":   # (inside the robot's own file: its file and line say where)
+            raise
         raise loaded.error(("robot",), e.problem) from None
     if not loaded.mocap_path.is_file():
         raise loaded.error(("mocap",), f"no such mocap file: {loaded.mocap_path}")
