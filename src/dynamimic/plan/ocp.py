@@ -223,8 +223,12 @@ def swing_floor(plan: ContactPlan, sole: int, k: int) -> float:
     lifted, lands = plan.swing(sole, k) or (None, plan.next_stance(sole, k))
     if lifted is None or lands is None:
         return 0.0
-    u = (k - lifted.last) / (lands.first - lifted.last)
-    return 0.5 * CLEARANCE * 4.0 * u * (1.0 - u)
+    return 0.5 * clearance((k - lifted.last) / (lands.first - lifted.last))
+
+
+def clearance(u: float) -> float:
+    """The swing's clearance profile at its phase u in [0, 1]: CLEARANCE at its middle, 0 at its ends."""
+    return CLEARANCE * 4.0 * u * (1.0 - u)
 
 
 def swing_target(plan: ContactPlan, targets: KnotTargets, sole: int, frame_id: int, k: int):
@@ -245,6 +249,6 @@ def swing_target(plan: ContactPlan, targets: KnotTargets, sole: int, frame_id: i
     u = (k - a) / (b - a)
     s = float(min_jerk(u, 1.0)[0])
     position = (1.0 - s) * (reference[k] + start) + s * lands.foothold.translation
-    position[2] = max(position[2], CLEARANCE * 4.0 * u * (1.0 - u))
+    position[2] = max(position[2], clearance(u))
     rotation = here @ pin.exp3(s * pin.log3(here.T @ lands.foothold.rotation))
     return position, rotation, b - k <= LANDING_KNOTS
